@@ -1,0 +1,111 @@
+import pytest
+import torch
+from torch.testing import assert_close
+
+from local_flex.physics import thermal
+from local_flex.scenario.params import BuildingParams, ComfortParams, SystemParams
+
+KAPPA_MASS = [0.067050, 0.911624, 0.088376, 2.065e-4, 5.777e-4]
+KAPPA_AIR = [0.230481, 0.847324, 0.152676, 2.635e-4, 3.3252e-3]
+
+
+def default_homes(dt_h: float = 1.0, **building):
+    return SystemParams(dt_h=dt_h, building=BuildingParams(**building)).home_tensors(torch.float64)
+
+
+def test_kappa_matches_model_table():
+    homes = default_homes()
+    assert_close(homes["kappa_mass"][0], torch.tensor(KAPPA_MASS, dtype=torch.float64), rtol=1e-3, atol=0)
+    assert_close(homes["kappa_air"][0], torch.tensor(KAPPA_AIR, dtype=torch.float64), rtol=1e-3, atol=0)
+
+
+def test_conductances_match_model_table():
+    import dataclasses
+
+    b = BuildingParams()
+    values = {f.name: torch.tensor([getattr(b, f.name)], dtype=torch.float64)
+              for f in dataclasses.fields(b) if f.name != "has_heating"}  # fmt: skip
+    g = thermal.building_conductances(**values)
+    expected = {"h_tw": 69.7, "h_twd": 82.18, "h_tr": 105.6, "h_tf": 57.6, "h_op": 232.9, "h_em": 260.7,
+                "h1": 74.42, "h2": 156.6, "h3": 146.1, "h_ve": 78.34}  # fmt: skip
+    for key, value in expected.items():
+        assert float(g[key]) == pytest.approx(value, rel=2e-3), key
+
+
+def test_sanity_one_kwh_raises_air_by_about_3_3_degc():
+    gain = thermal.gain_per_kwh(default_homes()["kappa_air"], 1.0)
+    assert float(gain) == pytest.approx(3.3, abs=0.05)
+
+
+def test_sanity_holding_mass_at_20_degc_at_3_degc_outside_takes_about_2_5_kw():
+    k = default_homes()["kappa_mass"][0]
+    # kappa_mass . [1, 20, 3, 0, P] = 20  ->  P
+    p_w = (20.0 - k[0] - 20.0 * k[1] - 3.0 * k[2]) / k[4]
+    assert float(p_w) / 1000.0 == pytest.approx(2.5, abs=0.1)
+
+
+def test_steady_state_does_not_depend_on_the_step_length():
+    # With no heating the equilibrium T* = (k0 + k2 Te) / (1 - k1) is physical, whatever dt.
+    eq = []
+    for dt in (1.0, 0.5):
+        k = default_homes(dt)["kappa_mass"][0]
+        eq.append(float((k[0] + k[2] * 3.0) / (1 - k[1])))
+    assert eq[0] == pytest.approx(eq[1], rel=1e-9)
+
+
+def test_half_hour_gain_is_close_to_half_the_hour_effect_per_kwh():
+    # Per kWh the air node responds twice as strongly when the kWh is spent in half the time.
+    g1 = float(thermal.gain_per_kwh(default_homes(1.0)["kappa_air"], 1.0))
+    g05 = float(thermal.gain_per_kwh(default_homes(0.5)["kappa_air"], 0.5))
+    assert g05 == pytest.approx(2 * g1, rel=0.05)
+
+
+def test_comfort_bounds_preheat_raises_upper_bound_five_hours_ahead():
+    params = SystemParams(comfort=ComfortParams())
+    homes = params.home_tensors(torch.float64)
+    lower, upper = homes["t_lower_degc"][0], homes["t_upper_degc"][0]
+    assert lower[6] == 14.0 and lower[7] == 18.0 and lower[10] == 14.0 and lower[22] == 14.0
+    assert upper[1] == 18.0  # 07:00 is six hours ahead
+    assert upper[2] == 22.0  # 07:00 is five hours ahead: pre-heating allowed
+    assert upper[10] == 18.0 and upper[11] == 18.0 and upper[12] == 22.0
+    assert upper[21] == 22.0 and upper[22] == 18.0
+
+
+def test_ceiling_keeps_every_later_air_temperature_within_bounds_with_zero_heating():
+    homes = default_homes()
+    km, ka = homes["kappa_mass"], homes["kappa_air"]
+    t_out = torch.linspace(-3, 10, 24, dtype=torch.float64).unsqueeze(0)
+    solar = torch.zeros_like(t_out)
+    fm, fa = thermal.exogenous_terms(km, t_out, solar), thermal.exogenous_terms(ka, t_out, solar)
+    upper = homes["t_upper_degc"]
+    ceiling = thermal.mass_temperature_ceiling(upper, fm, fa, km, ka)
+    for start in range(24):
+        t_m = ceiling[0, start]
+        for t in range(start, 24):
+            t_air = ka[0, 1] * t_m + fa[0, t]
+            assert float(t_air) <= float(upper[0, t]) + 1e-9
+            t_m = km[0, 1] * t_m + fm[0, t]
+    assert torch.isinf(ceiling[0, 24])
+
+
+def test_heating_window_hand_case():
+    # T_air_free = 0.5 * 10 + 4 = 9; bounds [14, 22]; gain 2 K/kWh -> h_min = 2.5, h_max = 6.5.
+    one = torch.tensor([1.0], dtype=torch.float64)
+    h_min, h_max, t_m_free, t_air_free, conflict = thermal.heating_window(
+        10 * one, 1 * one, 4 * one, 14 * one, 22 * one, 100 * one, 0.9 * one, 0.5 * one, 0.4 * one, 2 * one,
+        torch.tensor([True]),
+    )
+    assert float(t_air_free) == 9.0 and float(t_m_free) == 10.0
+    assert float(h_min) == 2.5 and float(h_max) == 6.5 and not bool(conflict)
+    # A low mass ceiling (future too warm) caps h_max below h_min: the least wins and a conflict is flagged.
+    h_min, h_max, *_, conflict = thermal.heating_window(
+        10 * one, 1 * one, 4 * one, 14 * one, 22 * one, 10.4 * one, 0.9 * one, 0.5 * one, 0.4 * one, 2 * one,
+        torch.tensor([True]),
+    )
+    assert float(h_min) == 2.5 and float(h_max) == 2.5 and bool(conflict)
+    # Without heating: empty window at zero, never a conflict.
+    h_min, h_max, *_, conflict = thermal.heating_window(
+        10 * one, 1 * one, 4 * one, 14 * one, 22 * one, 10.4 * one, 0.9 * one, 0.5 * one, 0.4 * one, 2 * one,
+        torch.tensor([False]),
+    )
+    assert float(h_min) == 0.0 and float(h_max) == 0.0 and not bool(conflict)
