@@ -25,6 +25,8 @@ _IN_KEYS = [
     ("agents", "window", "heat_min_kwh"),
     ("agents", "window", "heat_max_kwh"),
     ("agents", "window", "t_air_free_degc"),
+    ("agents", "window", "flex_min_kwh"),
+    ("agents", "window", "flex_max_kwh"),
 ]
 
 
@@ -69,7 +71,9 @@ class BaselinePolicy(TensorDictModuleBase):
             a_heat = to_unit_action(torch.minimum(torch.maximum(heat, h_min), h_max), h_min, h_max)
         else:
             a_heat = torch.zeros_like(h_min)
-        action = torch.stack([a_bat, a_heat, torch.ones_like(a_bat)], dim=-1)
+        flex_min, flex_max = window.get("flex_min_kwh"), window.get("flex_max_kwh")
+        a_flex = to_unit_action(flex_max, flex_min, flex_max)  # everything now (0 where nothing can wait)
+        action = torch.stack([a_bat, a_heat, a_flex], dim=-1)
         tensordict.set(("agents", "action"), action)
         return tensordict
 

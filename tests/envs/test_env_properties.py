@@ -1,0 +1,93 @@
+"""Invariants of the environment for any valid parameters and any action sequence in the box."""
+
+import torch
+from helpers import random_scenario
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from torchrl.envs.utils import step_mdp
+
+from local_flex.envs.flex_env import FlexEnv
+from local_flex.scenario.params import BuildingParams, EVParams, FlexParams, PVParams, SystemParams
+
+F64 = torch.float64
+TOL = 1e-7
+N_HOMES = 3
+
+
+@st.composite
+def system_params(draw):
+    def per_home(strategy):
+        return draw(st.lists(strategy, min_size=N_HOMES, max_size=N_HOMES))
+
+    dt_h = draw(st.sampled_from([1.0, 0.5]))
+    return SystemParams(
+        n_homes=N_HOMES,
+        dt_h=dt_h,
+        ev=EVParams(
+            e_capacity_kwh=per_home(st.sampled_from([0.0, 24.0, 39.0, 80.0])),
+            soc_initial_pu=per_home(st.floats(0.5, 1.0)),
+            soc_min_pu=per_home(st.floats(0.0, 0.3)),
+            p_charge_max_kw=per_home(st.floats(2.0, 11.0)),
+            p_discharge_max_kw=per_home(st.floats(3.0, 11.0)),
+            eta_charge=per_home(st.floats(0.8, 1.0)),
+            eta_discharge=per_home(st.floats(0.8, 1.0)),
+        ),
+        building=BuildingParams(has_heating=per_home(st.booleans()), floor_area_m2=per_home(st.floats(50, 200))),
+        flex=FlexParams(flexible_share_pu=per_home(st.floats(0.0, 0.5)), window_h=draw(st.sampled_from([1.0, 3.0,
+                                                                                                          5.0]))),
+        pv=PVParams(p_peak_kwp=per_home(st.floats(0.0, 5.0))),
+    )
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(params=system_params(), seed=st.integers(0, 10_000), action_seed=st.integers(0, 10_000))
+def test_invariants_hold_for_any_actions(params, seed, action_seed):
+    scenario = random_scenario(params, n_days=2, seed=seed)
+    env = FlexEnv(scenario, params, dtype=F64)
+    homes_p = params.home_tensors(F64)
+    cap, e0, floor = homes_p["e_capacity_kwh"], homes_p["e_initial_kwh"], homes_p["e_min_kwh"]
+    homes = scenario["homes"]
+    plugged, driving = homes["ev_plugged"], homes["ev_driving_kwh"]
+    g = torch.Generator().manual_seed(action_seed)
+    T = params.n_steps
+    last_plugged = torch.where(plugged, torch.arange(T), -1).amax(-1)  # [days, n]
+    td = env.reset()
+    served_flex = torch.zeros(2, N_HOMES, dtype=F64)
+    consumption = torch.zeros(2, N_HOMES, dtype=F64)
+    for t in range(T):
+        action = torch.rand(2, N_HOMES, 3, generator=g, dtype=F64)
+        action[..., 0] = 2 * action[..., 0] - 1
+        td["agents", "action"] = action
+        e_before = td["agents", "e_ev_kwh"].clone()
+        out = env.step(td)
+        nxt = out["next"]
+        info = nxt["agents", "info"]
+        e_after = nxt["agents", "e_ev_kwh"]
+        # Home and substation balances close.
+        p = (info["consumption_kwh"] + info["heat_kwh"] + info["b_in_kwh"] / homes_p["eta_charge"]
+             - homes_p["eta_discharge"] * info["b_out_kwh"] - homes["pv_kwh"][..., t])  # fmt: skip
+        torch.testing.assert_close(info["p_net_kwh"], p)
+        torch.testing.assert_close(nxt["info", "grid_import_kwh"], p.sum(-1))
+        # Battery balance; every trip is driven; bounds; floor at the end of plugged steps.
+        torch.testing.assert_close(e_after, e_before + info["b_in_kwh"] - info["b_out_kwh"] - driving[..., t])
+        assert (e_after >= -TOL).all() and (e_after <= cap + TOL).all()
+        at_home = plugged[..., t]
+        assert (e_after[at_home] >= floor.expand_as(e_after)[at_home] - TOL).all()
+        assert (info["b_in_kwh"][~at_home] == 0).all() and (info["b_out_kwh"][~at_home] == 0).all()
+        is_last = last_plugged == t
+        torch.testing.assert_close(e_after[is_last], e0.expand_as(e_after)[is_last])
+        # Comfort: never below the lower bound; above the upper bound only where zero heating is too warm.
+        heating = homes_p["has_heating"].expand_as(e_after)
+        window = td["agents", "window"]
+        t_air = info["t_air_degc"]
+        assert (t_air[heating] >= homes_p["t_lower_degc"][:, t].expand_as(t_air)[heating] - 1e-6).all()
+        too_warm = t_air > homes_p["t_upper_degc"][:, t] + 1e-6
+        excused = (info["heat_kwh"] <= TOL) & (window["t_air_free_degc"] > homes_p["t_upper_degc"][:, t] - 1e-6)
+        assert (~too_warm | excused | ~heating | info["heat_conflict"]).all()
+        served_flex += info["flex_served_kwh"]
+        consumption += info["consumption_kwh"]
+        # Flexible demand is served by its deadline.
+        cum_due = env.tables.home_channel("flex_cum_due_kwh")[..., t]
+        assert (served_flex >= cum_due - TOL).all()
+        td = step_mdp(out)
+    torch.testing.assert_close(consumption, homes["demand_kwh"].sum(-1))
