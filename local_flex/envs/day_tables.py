@@ -126,7 +126,10 @@ def build_day_tables(
     free_mass = thermal.exogenous_terms(kappa_mass, t_out, solar)  # [D, n, T]
     free_air = thermal.exogenous_terms(kappa_air, t_out, solar)
     t_lower = homes_p["t_lower_degc"].expand(n_days, n_homes, n_steps)
-    t_upper = homes_p["t_upper_degc"].expand(n_days, n_homes, n_steps)
+    unheated = thermal.unheated_air_temperature(
+        homes_p["t_mass_initial_degc"].expand(n_days, n_homes), free_mass, free_air, kappa_mass, kappa_air
+    )
+    t_upper = torch.maximum(homes_p["t_upper_degc"].expand(n_days, n_homes, n_steps), unheated)
     ceiling = thermal.mass_temperature_ceiling(
         t_upper, free_mass, free_air, kappa_mass.expand(n_days, -1, -1), kappa_air.expand(n_days, -1, -1)
     )

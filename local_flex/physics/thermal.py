@@ -114,6 +114,28 @@ def exogenous_terms(kappa: torch.Tensor, t_out_degc: torch.Tensor, solar_gain_w:
     return k[..., CONST] + k[..., T_OUT] * t_out_degc + k[..., SOLAR] * solar_gain_w
 
 
+def unheated_air_temperature(
+    t_mass_initial_degc: torch.Tensor,
+    free_mass_degc: torch.Tensor,
+    free_air_degc: torch.Tensor,
+    kappa_mass: torch.Tensor,
+    kappa_air: torch.Tensor,
+) -> torch.Tensor:
+    """Air temperature of the building left unheated all day, ``[*B, T]``: the coolest any policy can be.
+
+    Heating only ever raises temperatures, so where this is above the comfort upper bound no policy can
+    meet the bound; the effective upper bound is then this temperature (docs/model.md, "Space heating").
+    """
+    k_mass = kappa_mass[..., T_MASS]
+    k_air = kappa_air[..., T_MASS]
+    t_mass = t_mass_initial_degc
+    out = []
+    for t in range(free_air_degc.shape[-1]):
+        out.append(k_air * t_mass + free_air_degc[..., t])
+        t_mass = k_mass * t_mass + free_mass_degc[..., t]
+    return torch.stack(out, -1)
+
+
 def mass_temperature_ceiling(
     t_upper_degc: torch.Tensor,
     free_mass_degc: torch.Tensor,

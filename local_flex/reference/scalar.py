@@ -330,6 +330,13 @@ class _Home:
         km, ka = self.kappa_mass, self.kappa_air
         self.free_mass = [km[0] + km[2] * t_out[t] + km[3] * solar[t] for t in range(n_steps)]
         self.free_air = [ka[0] + ka[2] * t_out[t] + ka[3] * solar[t] for t in range(n_steps)]
+        # No policy can be cooler than the building left unheated all day: where that is above T_UB, the
+        # effective upper bound is that temperature (model.md "Space heating").
+        t_mass_unheated = fields["t_mass_initial_degc"][i]
+        for t in range(n_steps):
+            t_air_unheated = ka[1] * t_mass_unheated + self.free_air[t]
+            self.t_upper[t] = max(self.t_upper[t], t_air_unheated)
+            t_mass_unheated = km[1] * t_mass_unheated + self.free_mass[t]
         # Ceiling M[t] of the mass temperature: from T_m[t] <= M[t], zero heating keeps every later
         # T_air <= T_UB (M[T] = +inf).
         self.ceiling = [math.inf] * (n_steps + 1)

@@ -39,6 +39,19 @@ def system_params(draw):
     )
 
 
+def unheated_air_temperature(params, scenario):
+    """Air temperature with zero heating all day, by hand from kappa ([days, n, T])."""
+    homes_p = params.home_tensors(F64)
+    km, ka = homes_p["kappa_mass"], homes_p["kappa_air"]
+    t_m = homes_p["t_mass_initial_degc"].expand(scenario.batch_size[0], -1)
+    out = []
+    for t in range(params.n_steps):
+        x_e = scenario["t_out_degc"][:, t : t + 1], scenario["solar_gain_w"][:, t : t + 1]
+        out.append(ka[:, 0] + ka[:, 1] * t_m + ka[:, 2] * x_e[0] + ka[:, 3] * x_e[1])
+        t_m = km[:, 0] + km[:, 1] * t_m + km[:, 2] * x_e[0] + km[:, 3] * x_e[1]
+    return torch.stack(out, -1)
+
+
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(params=system_params(), seed=st.integers(0, 10_000), action_seed=st.integers(0, 10_000))
 def test_invariants_hold_for_any_actions(params, seed, action_seed):
@@ -51,6 +64,7 @@ def test_invariants_hold_for_any_actions(params, seed, action_seed):
     g = torch.Generator().manual_seed(action_seed)
     T = params.n_steps
     last_plugged = torch.where(plugged, torch.arange(T), -1).amax(-1)  # [days, n]
+    unheated_air = unheated_air_temperature(params, scenario)
     td = env.reset()
     served_flex = torch.zeros(2, N_HOMES, dtype=F64)
     consumption = torch.zeros(2, N_HOMES, dtype=F64)
@@ -76,13 +90,13 @@ def test_invariants_hold_for_any_actions(params, seed, action_seed):
         assert (info["b_in_kwh"][~at_home] == 0).all() and (info["b_out_kwh"][~at_home] == 0).all()
         is_last = last_plugged == t
         torch.testing.assert_close(e_after[is_last], e0.expand_as(e_after)[is_last])
-        # Comfort: never below the lower bound; above the upper bound only where zero heating is too warm.
+        # Comfort: never below the lower bound; never above the upper bound, unless zero heating all day is
+        # already warmer (the effective bound) or the lower bound forced it (a counted conflict).
         heating = homes_p["has_heating"].expand_as(e_after)
-        window = td["agents", "window"]
         t_air = info["t_air_degc"]
         assert (t_air[heating] >= homes_p["t_lower_degc"][:, t].expand_as(t_air)[heating] - 1e-6).all()
         too_warm = t_air > homes_p["t_upper_degc"][:, t] + 1e-6
-        excused = (info["heat_kwh"] <= TOL) & (window["t_air_free_degc"] > homes_p["t_upper_degc"][:, t] - 1e-6)
+        excused = unheated_air[..., t] > homes_p["t_upper_degc"][:, t] - 1e-6
         assert (~too_warm | excused | ~heating | info["heat_conflict"]).all()
         served_flex += info["flex_served_kwh"]
         consumption += info["consumption_kwh"]
