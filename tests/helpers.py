@@ -41,8 +41,10 @@ def random_scenario(params: SystemParams, n_days: int, seed: int, *, price_low: 
     dmax = homes["e_discharge_max_kwh"].view(1, n, 1)
     driving = torch.where(plugged, 0.0, rand(n_days, n, T) * dmax)
     driving = torch.where(homes["e_capacity_kwh"].view(1, n, 1) > 0, driving, 0.0)
-    args = [homes[k].expand(n_days, n) for k in ("e_capacity_kwh", "e_initial_kwh", "e_min_kwh",
-                                                   "e_charge_max_kwh", "e_discharge_max_kwh")]  # fmt: skip
+    args = [
+        homes[k].expand(n_days, n)
+        for k in ("e_capacity_kwh", "e_initial_kwh", "e_min_kwh", "e_charge_max_kwh", "e_discharge_max_kwh")
+    ]
     for _ in range(40):
         bounds = ev.energy_bounds(plugged, driving, *args)
         bad = ev.infeasibility_reason(bounds, plugged, driving, args[0], args[1], args[4]) != 0
@@ -58,9 +60,14 @@ def random_scenario(params: SystemParams, n_days: int, seed: int, *, price_low: 
             schema.T_OUT: t_out,
             schema.SOLAR: solar,
             schema.DAY_OF_WEEK: torch.arange(n_days) % 7,
-            schema.DAY_OF_YEAR: torch.arange(n_days),
+            schema.DAY_OF_YEAR: torch.arange(n_days) % 365,
             schema.HOMES: TensorDict(
-                {schema.DEMAND: demand, schema.PV: pv, schema.EV_PLUGGED: plugged, schema.EV_DRIVING: driving},
+                {
+                    schema.DEMAND: demand,
+                    schema.PV: pv,
+                    schema.EV_PLUGGED: plugged,
+                    schema.EV_DRIVING: driving,
+                },
                 batch_size=[n_days, n],
             ),
         },
@@ -79,8 +86,9 @@ def heterogeneous_params(n_homes: int = 4, dt_h: float = 1.0) -> SystemParams:
         n_homes=n_homes,
         dt_h=dt_h,
         ev=EVParams(e_capacity_kwh=cycle([39.0, 60.0, 0.0, 24.0]), soc_initial_pu=cycle([1.0, 0.8, 1.0, 0.9])),
-        building=BuildingParams(has_heating=cycle([True, True, False, True]), floor_area_m2=cycle([96.0, 120.0,
-                                                                                                   80.0, 70.0])),
+        building=BuildingParams(
+            has_heating=cycle([True, True, False, True]), floor_area_m2=cycle([96.0, 120.0, 80.0, 70.0])
+        ),
         flex=FlexParams(flexible_share_pu=cycle([0.1, 0.2, 0.0, 0.1])),
         pv=PVParams(p_peak_kwp=cycle([2.5, 4.0, 0.0, 1.0])),
     )

@@ -80,13 +80,28 @@ class DayTables:
     def n_homes(self) -> int:
         return self.home.shape[-1]
 
+    def home_rows(self, day: torch.Tensor, step: torch.Tensor) -> torch.Tensor:
+        """The home table at ``(day[b], step[b])`` for every slot ``b``, ``[B, K, n]`` (contiguous).
+
+        ``index_select`` over rows of ``[days * T, K, n]`` copies whole contiguous rows, much faster than
+        two-dimensional advanced indexing.
+        """
+        return self.home.flatten(0, 1).index_select(0, day * self.n_steps + step)
+
+    def system_rows(self, day: torch.Tensor, step: torch.Tensor) -> torch.Tensor:
+        """The system table at ``(day[b], step[b])``, ``[B, len(SYSTEM_CHANNELS)]``."""
+        return self.system.flatten(0, 1).index_select(0, day * self.n_steps + step)
+
     def home_channel(self, name: str) -> torch.Tensor:
         """One channel for all days as ``[days, n, T]``."""
         return self.home[:, :, HOME_CHANNELS.index(name)].transpose(-1, -2)
 
 
 def build_day_tables(
-    scenario: TensorDict, params: SystemParams, dtype: torch.dtype = torch.float32, device: torch.device | str = "cpu"
+    scenario: TensorDict,
+    params: SystemParams,
+    dtype: torch.dtype = torch.float32,
+    device: torch.device | str = "cpu",
 ) -> DayTables:
     """Precompute the day tables of every day of ``scenario`` (``[days]``) in float64, then cast to ``dtype``."""
     homes_p = params.home_tensors(torch.float64, "cpu")

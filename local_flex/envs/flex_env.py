@@ -48,6 +48,7 @@ from local_flex.envs.step import (
 )
 from local_flex.physics.costs import StepCosts
 from local_flex.scenario.params import SystemParams
+from local_flex.scenario.validation import validate_scenario
 
 MODES = ("hourly", "day_ahead")
 DAY_SAMPLING = ("sequential", "random")
@@ -58,7 +59,14 @@ ACTION_NAMES = ("battery", "heating", "flexible_load")
 STATE_KEYS = HomeState._fields
 WINDOW_KEYS = Windows._fields
 HOME_INFO_KEYS = (*Decisions._fields, "heat_conflict", "distribution_gbp", "storage_gbp")
-SYSTEM_INFO_KEYS = ("grid_import_kwh", "grid_gbp", "bill_gbp", "emissions_gbp", "distribution_gbp", "storage_gbp")
+SYSTEM_INFO_KEYS = (
+    "grid_import_kwh",
+    "grid_gbp",
+    "bill_gbp",
+    "emissions_gbp",
+    "distribution_gbp",
+    "storage_gbp",
+)
 
 
 class FlexEnv(EnvBase):
@@ -101,8 +109,6 @@ class FlexEnv(EnvBase):
             raise ValueError(f"day_sampling = {day_sampling!r}: must be one of {DAY_SAMPLING}")
         if dtype not in (torch.float32, torch.float64):
             raise ValueError(f"dtype = {dtype}: must be torch.float32 or torch.float64")
-        from local_flex.scenario.validation import validate_scenario
-
         validate_scenario(scenario, params)
         tables = build_day_tables(scenario, params, dtype=dtype, device=device)
         slots = tables.n_days if batch_size is None else batch_size
@@ -115,7 +121,6 @@ class FlexEnv(EnvBase):
         self.log_info = log_info
         self.float_dtype = dtype
         self.tables: DayTables = tables
-        self._home_rows = tables.home.flatten(0, 1)
         self.observation_config = observation or ObservationConfig()
         self.observations = ObservationBuilder(tables, self.observation_config, mode, params.dt_h)
         self._rng = torch.Generator()
@@ -167,7 +172,9 @@ class FlexEnv(EnvBase):
         if self.log_info:
             tail = (T,) if day_ahead else ()
             agents["info"] = Composite(
-                {k: _leaf_spec((b, n, *tail), k, dtype, device) for k in HOME_INFO_KEYS}, shape=(b, n), device=device
+                {k: _leaf_spec((b, n, *tail), k, dtype, device) for k in HOME_INFO_KEYS},
+                shape=(b, n),
+                device=device,
             )
             root["info"] = Composite(
                 {k: Unbounded(shape=(b, *tail), dtype=dtype, device=device) for k in SYSTEM_INFO_KEYS},
@@ -191,7 +198,10 @@ class FlexEnv(EnvBase):
         )
         self.reward_spec = Composite(reward=Unbounded(shape=(b, 1), dtype=dtype, device=device), shape=(b,))
         self.done_spec = Composite(
-            {k: Categorical(2, shape=(b, 1), dtype=torch.bool, device=device) for k in ("done", "terminated", "truncated")},
+            {
+                k: Categorical(2, shape=(b, 1), dtype=torch.bool, device=device)
+                for k in ("done", "terminated", "truncated")
+            },
             shape=(b,),
             device=device,
         )
@@ -238,7 +248,7 @@ class FlexEnv(EnvBase):
         window_td = agents.get("window")
         windows = Windows(*(window_td.get(k) for k in WINDOW_KEYS))
         home = self._home_step(day, step)
-        system = SystemStep(*self.tables.system.flatten(0, 1).index_select(0, day * self.n_steps + step).unbind(-1))
+        system = SystemStep(*self.tables.system_rows(day, step).unbind(-1))
         next_state, decisions = apply_action(action, windows, state, home, self.tables.constants)
         cost = step_costs(decisions, home, system, self.params.grid)
         next_step = step + 1
@@ -250,27 +260,29 @@ class FlexEnv(EnvBase):
     def _day_ahead_step(self, day: torch.Tensor, plan: torch.Tensor) -> TensorDictBase:
         b = day.shape[0]
         c = self.tables.constants
-        home_day = self.tables.home[day]  # [B, T, K, n]
-        system_day = self.tables.system[day]  # [B, T, 3]
+        actions = plan.permute(2, 0, 1, 3).contiguous()  # [T, B, n, 3]
         state = initial_state(c, b)
         per_step = []
         for t in range(self.n_steps):
-            home = HomeStep(*home_day[:, t].unbind(1))
+            step = torch.full_like(day, t)
+            home = self._home_step(day, step)
             windows = step_windows(state, home, c)
-            state, decisions = apply_action(plan[:, :, t], windows, state, home, c)
-            per_step.append((decisions, windows, step_costs(decisions, home, SystemStep(*system_day[:, t].unbind(-1)),
-                                                           self.params.grid)))
-        decisions = Decisions(*(torch.stack(x, -1) for x in zip(*(p[0] for p in per_step))))
-        windows = Windows(*(torch.stack(x, -1) for x in zip(*(p[1] for p in per_step))))
-        cost = StepCosts(*(torch.stack(x, -1) for x in zip(*(p[2] for p in per_step))))
+            state, decisions = apply_action(actions[t], windows, state, home, c)
+            system = SystemStep(*self.tables.system_rows(day, step).unbind(-1))
+            per_step.append((decisions, windows, step_costs(decisions, home, system, self.params.grid)))
+
+        def stacked(kind, index):
+            # Stacked time-major (contiguous writes), then viewed with time last.
+            return kind(*(torch.stack(x, 0).movedim(0, -1) for x in zip(*(p[index] for p in per_step))))
+
+        cost = stacked(StepCosts, 2)
+        decisions, windows = (stacked(Decisions, 0), stacked(Windows, 1)) if self.log_info else (None, None)
         step = torch.full((b,), self.n_steps, dtype=torch.int64, device=self.device)
         return self._output(day, step, None, None, decisions, windows, cost)
 
     # ------------------------------------------------------------------ helpers
     def _home_step(self, day: torch.Tensor, step: torch.Tensor) -> HomeStep:
-        # index_select on rows of [days * T, K, n] copies whole contiguous rows: much faster than 2-D indexing.
-        rows = self._home_rows.index_select(0, day * self.n_steps + step)
-        return HomeStep(*rows.unbind(1))
+        return HomeStep(*self.tables.home_rows(day, step).unbind(1))
 
     def _output(
         self,
@@ -336,4 +348,3 @@ def _leaf_spec(shape: Sequence[int], key: str, dtype: torch.dtype, device) -> Un
     if key == "heat_conflict":
         return Categorical(2, shape=shape, dtype=torch.bool, device=device)
     return Unbounded(shape=shape, dtype=dtype, device=device)
-

@@ -133,8 +133,10 @@ class ObservationBuilder:
         def stacked(names: list[str]) -> torch.Tensor | None:
             if not names:
                 return None
-            series = [FORECAST_FEATURES[n][1](tables, dt_h).expand(-1, tables.n_homes if n in private else 1, -1)
-                      for n in names]
+            series = [
+                FORECAST_FEATURES[n][1](tables, dt_h).expand(-1, tables.n_homes if n in private else 1, -1)
+                for n in names
+            ]
             x = torch.stack(series, dim=2)  # [D, n|1, C, T]
             x = torch.cat([x, torch.zeros_like(x[..., :pad])], dim=-1)  # zero-padded past the day
             # [D, T + 1, n|1, C, H] view of every window start.

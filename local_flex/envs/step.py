@@ -88,9 +88,7 @@ def step_windows(state: HomeState, home: HomeStep, c: HomeConstants) -> Windows:
         c.gain_air_per_kwh,
         c.has_heating,
     )
-    flex_min, flex_max = flex_load.flex_window(
-        state.flex_served_kwh, home.flex_cum_arrived_kwh, home.flex_cum_due_kwh
-    )
+    flex_min, flex_max = flex_load.flex_window(state.flex_served_kwh, home.flex_cum_arrived_kwh, home.flex_cum_due_kwh)
     return Windows(delta_min, delta_max, heat_min, heat_max, flex_min, flex_max, t_air_free, t_mass_free_next, conflict)
 
 

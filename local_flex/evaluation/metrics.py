@@ -16,8 +16,12 @@ from local_flex.evaluation.rollout import COST_KEYS
 
 MONTH_DAYS = 365.0 / 12.0
 # Report names of the cost terms: the grid term split into the energy bill and emissions.
-BREAKDOWN = {"bill": "bill_gbp", "emissions": "emissions_gbp", "battery_depreciation": "storage_gbp",
-             "distribution": "distribution_gbp"}  # fmt: skip
+BREAKDOWN = {
+    "bill": "bill_gbp",
+    "emissions": "emissions_gbp",
+    "battery_depreciation": "storage_gbp",
+    "distribution": "distribution_gbp",
+}
 
 
 @dataclass(frozen=True)
@@ -117,20 +121,26 @@ class EvaluationReport:
 
     def table(self) -> str:
         """A short human-readable table (GBP per home per month)."""
-        rows = [("method", self.method), ("baseline (inflexible)", self.baseline),
-                ("baseline (comfort-matched)", self.comfort_matched)]  # fmt: skip
+        rows = [
+            ("method", self.method),
+            ("baseline (inflexible)", self.baseline),
+            ("baseline (comfort-matched)", self.comfort_matched),
+        ]
         if self.optimum is not None:
             rows.append(("optimum", self.optimum))
         lines = [f"{'':28s} {'cost':>9s} {'bill':>8s} {'emiss.':>8s} {'battery':>8s} {'distr.':>8s} {'saving':>8s}"]
         for label, summary in rows:
-            values = [summary.per_home_month(k) for k in ("total_gbp", "bill_gbp", "emissions_gbp", "storage_gbp",
-                                                          "distribution_gbp")]  # fmt: skip
+            values = [
+                summary.per_home_month(k)
+                for k in ("total_gbp", "bill_gbp", "emissions_gbp", "storage_gbp", "distribution_gbp")
+            ]
             saving = savings_per_home_month(self.baseline, summary)
             lines.append(f"{label:28s} " + " ".join(f"{v:8.2f}" for v in values).rjust(44) + f" {saving:8.2f}")
-        lines.append(f"savings: {self.savings()['total']:.2f} GBP/home/month = {self.percent_of_baseline():.2f} % "
-                     f"of the inflexible baseline; {self.savings(self.comfort_matched)['total']:.2f} vs comfort-matched")
+        lines.append(
+            f"savings: {self.savings()['total']:.2f} GBP/home/month = {self.percent_of_baseline():.2f} % "
+            f"of the inflexible baseline; {self.savings(self.comfort_matched)['total']:.2f} vs comfort-matched"
+        )
         fraction = self.fraction_of_optimum()
         if fraction is not None:
             lines.append(f"fraction of the optimum's savings: {100 * fraction:.1f} %")
         return "\n".join(lines)
-

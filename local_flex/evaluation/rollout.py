@@ -78,7 +78,8 @@ def _run_chunk(env: FlexEnv, policy, trajectory: bool) -> TensorDict:
     day["total_gbp"] = day["grid_gbp"] + day["distribution_gbp"] + day["storage_gbp"]
     day["heat_conflicts"] = homes_t["heat_conflict"].sum((-1, -2))
     day["homes"] = TensorDict(
-        {k: homes_t[k].sum(time_dim) for k in ("distribution_gbp", "storage_gbp", "p_net_kwh")}, batch_size=(b, n)
+        {k: homes_t[k].sum(time_dim) for k in ("distribution_gbp", "storage_gbp", "p_net_kwh")},
+        batch_size=(b, n),
     )
     out = TensorDict(day, batch_size=(b,))
     if trajectory:

@@ -79,7 +79,9 @@ def energy_bounds(
         at_home = plugged[..., t]
         is_last = last_plugged == t
         lo_home = torch.maximum(torch.maximum(start_min[t + 1], e_min_kwh), torch.where(is_last, e_initial_kwh, zero))
-        hi_home = torch.minimum(torch.minimum(start_max[t + 1], e_capacity_kwh), torch.where(is_last, e_initial_kwh, inf))
+        hi_home = torch.minimum(
+            torch.minimum(start_max[t + 1], e_capacity_kwh), torch.where(is_last, e_initial_kwh, inf)
+        )
         drive = driving_kwh[..., t]
         end_min[t] = torch.where(at_home, lo_home, start_min[t + 1])
         end_max[t] = torch.where(at_home, hi_home, start_max[t + 1])
@@ -88,7 +90,10 @@ def energy_bounds(
             torch.where(at_home, hi_home + e_discharge_max_kwh, start_max[t + 1] + drive), e_capacity_kwh
         )
     return EnergyBounds(
-        torch.stack(end_min, -1), torch.stack(end_max, -1), torch.stack(start_min, -1), torch.stack(start_max, -1)
+        torch.stack(end_min, -1),
+        torch.stack(end_max, -1),
+        torch.stack(start_min, -1),
+        torch.stack(start_max, -1),
     )
 
 
@@ -112,7 +117,10 @@ def infeasibility_reason(
     checks = [
         (NO_EV_BUT_DRIVING, (e_capacity_kwh <= 0) & (driving_kwh > 0).any(-1)),
         (DRIVING_WHILE_PLUGGED, (plugged & (driving_kwh > 0)).any(-1)),
-        (TRIP_STEP_ABOVE_DISCHARGE_LIMIT, (driving_kwh > e_discharge_max_kwh.unsqueeze(-1) + tol_kwh).any(-1)),
+        (
+            TRIP_STEP_ABOVE_DISCHARGE_LIMIT,
+            (driving_kwh > e_discharge_max_kwh.unsqueeze(-1) + tol_kwh).any(-1),
+        ),
         (TRIPS_EXCEED_BATTERY, ~window_ok),
     ]
     for code, failed in reversed(checks):

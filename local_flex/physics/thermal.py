@@ -49,9 +49,19 @@ def building_conductances(
     h2 = h1 + h_twd
     h3 = 1.0 / (1.0 / h2 + 1.0 / h_ms)
     return {
-        "h_tw": h_tw, "h_twd": h_twd, "h_tr": h_tr, "h_tf": h_tf, "h_op": h_op, "h_ms": h_ms, "h_is": h_is,
-        "h_ve": h_ve, "h_em": h_em, "h1": h1, "h2": h2, "h3": h3,
-    }  # fmt: skip
+        "h_tw": h_tw,
+        "h_twd": h_twd,
+        "h_tr": h_tr,
+        "h_tf": h_tf,
+        "h_op": h_op,
+        "h_ms": h_ms,
+        "h_is": h_is,
+        "h_ve": h_ve,
+        "h_em": h_em,
+        "h1": h1,
+        "h2": h2,
+        "h3": h3,
+    }
 
 
 def kappa_from_building(
@@ -96,7 +106,10 @@ def kappa_from_building(
 
 
 def comfort_bounds(
-    t_required_degc: torch.Tensor, t_lower_offset_k: torch.Tensor, t_upper_offset_k: torch.Tensor, preheat_steps: int
+    t_required_degc: torch.Tensor,
+    t_lower_offset_k: torch.Tensor,
+    t_upper_offset_k: torch.Tensor,
+    preheat_steps: int,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Air-temperature bounds ``[*B, T]``: required + lower offset, and the highest required + upper offset over
     this step and the next ``preheat_steps`` steps (pre-heating allowed)."""
@@ -185,7 +198,8 @@ def heating_window(
     t_mass_free_next = k_mass * t_mass_degc + free_mass_degc
     heat_min = ((t_lower_degc - t_air_free) / gain_air_per_kwh).clamp(min=0.0)
     heat_max = torch.minimum(
-        (t_upper_degc - t_air_free) / gain_air_per_kwh, (ceiling_next_degc - t_mass_free_next) / gain_mass_per_kwh
+        (t_upper_degc - t_air_free) / gain_air_per_kwh,
+        (ceiling_next_degc - t_mass_free_next) / gain_mass_per_kwh,
     ).clamp(min=0.0)
     conflict = (heat_min > heat_max) & has_heating
     heat_max = torch.maximum(heat_max, heat_min)

@@ -14,15 +14,15 @@ import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Union
+from typing import Any
 
 import torch
 from tensordict import TensorDict
 
 from local_flex.physics import thermal
 
-PerHome = Union[float, Sequence[float]]
-PerHomeBool = Union[bool, Sequence[bool]]
+PerHome = float | Sequence[float]
+PerHomeBool = bool | Sequence[bool]
 
 
 class ParameterError(ValueError):
@@ -260,7 +260,12 @@ class SystemParams:
             if not isinstance(getattr(self, group_name), group_cls):
                 raise ParameterError(f"{group_name} must be a {group_cls.__name__}, got {getattr(self, group_name)!r}")
         self._check_building()
-        for key in ("scc_gbp_per_tco2", "c_distribution_gbp_per_kwh", "c_storage_gbp_per_kwh", "eps_grid_per_kwh"):
+        for key in (
+            "scc_gbp_per_tco2",
+            "c_distribution_gbp_per_kwh",
+            "c_storage_gbp_per_kwh",
+            "eps_grid_per_kwh",
+        ):
             name = f"grid.{key}"
             _check_range(name, key, _check_number(name, getattr(self.grid, key)))
         for key, group in (("preheat_window_h", self.comfort), ("window_h", self.flex)):

@@ -33,8 +33,9 @@ def system_params(draw):
             eta_discharge=per_home(st.floats(0.8, 1.0)),
         ),
         building=BuildingParams(has_heating=per_home(st.booleans()), floor_area_m2=per_home(st.floats(50, 200))),
-        flex=FlexParams(flexible_share_pu=per_home(st.floats(0.0, 0.5)), window_h=draw(st.sampled_from([1.0, 3.0,
-                                                                                                          5.0]))),
+        flex=FlexParams(
+            flexible_share_pu=per_home(st.floats(0.0, 0.5)), window_h=draw(st.sampled_from([1.0, 3.0, 5.0]))
+        ),
         pv=PVParams(p_peak_kwp=per_home(st.floats(0.0, 5.0))),
     )
 
@@ -78,8 +79,13 @@ def test_invariants_hold_for_any_actions(params, seed, action_seed):
         info = nxt["agents", "info"]
         e_after = nxt["agents", "e_ev_kwh"]
         # Home and substation balances close.
-        p = (info["consumption_kwh"] + info["heat_kwh"] + info["b_in_kwh"] / homes_p["eta_charge"]
-             - homes_p["eta_discharge"] * info["b_out_kwh"] - homes["pv_kwh"][..., t])  # fmt: skip
+        p = (
+            info["consumption_kwh"]
+            + info["heat_kwh"]
+            + info["b_in_kwh"] / homes_p["eta_charge"]
+            - homes_p["eta_discharge"] * info["b_out_kwh"]
+            - homes["pv_kwh"][..., t]
+        )
         torch.testing.assert_close(info["p_net_kwh"], p)
         torch.testing.assert_close(nxt["info", "grid_import_kwh"], p.sum(-1))
         # Battery balance; every trip is driven; bounds; floor at the end of plugged steps.

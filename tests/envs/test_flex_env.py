@@ -20,9 +20,12 @@ def setup():
 @pytest.mark.parametrize("dt_h", [1.0, 0.5])
 def test_check_env_specs(mode, dt_h):
     params = heterogeneous_params(4, dt_h)
-    env = FlexEnv(random_scenario(params, 3, seed=1), params, mode=mode,
-                  observation=ObservationConfig(forecast=("grid_cost", "t_out", "demand", "ev_plugged"),
-                                                full_state=True))  # fmt: skip
+    env = FlexEnv(
+        random_scenario(params, 3, seed=1),
+        params,
+        mode=mode,
+        observation=ObservationConfig(forecast=("grid_cost", "t_out", "demand", "ev_plugged"), full_state=True),
+    )
     check_env_specs(env, seed=0)
 
 
@@ -118,8 +121,7 @@ def test_state_size_does_not_grow_with_homes():
     sizes = []
     for n in (2, 7):
         params = SystemParams(n_homes=n)
-        env = FlexEnv(random_scenario(params, 2, seed=0), params,
-                      observation=ObservationConfig(full_state=True))  # fmt: skip
+        env = FlexEnv(random_scenario(params, 2, seed=0), params, observation=ObservationConfig(full_state=True))
         td = env.reset()
         sizes.append((td["state"].shape[-1], td["state_full"].shape[-1]))
     assert sizes[0][0] == sizes[1][0]

@@ -3,9 +3,9 @@
 import pytest
 import torch
 from helpers import heterogeneous_params, random_scenario
-from test_env_properties import system_params
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from test_env_properties import system_params
 from torchrl.envs.utils import step_mdp
 
 from local_flex.envs.flex_env import FlexEnv
@@ -37,9 +37,14 @@ WINDOW_KEYS = {
     "flex_max_kwh": "flex_max_kwh",
 }
 STATE_KEYS = {"e_ev_kwh": "e_ev_kwh", "t_mass_degc": "t_mass_degc"}
-SYSTEM_KEYS = {"grid_import_kwh": "grid_import_kwh", "grid_gbp": "grid_gbp", "bill_gbp": "bill_gbp",
-               "emissions_gbp": "emissions_gbp", "distribution_gbp": "distribution_gbp",
-               "storage_gbp": "storage_gbp"}  # fmt: skip
+SYSTEM_KEYS = {
+    "grid_import_kwh": "grid_import_kwh",
+    "grid_gbp": "grid_gbp",
+    "bill_gbp": "bill_gbp",
+    "emissions_gbp": "emissions_gbp",
+    "distribution_gbp": "distribution_gbp",
+    "storage_gbp": "storage_gbp",
+}
 
 
 def run_env(env, policy):
@@ -55,7 +60,7 @@ def run_env(env, policy):
         record["action"].append(td["agents", "action"])
         out = env.step(td)
         for k in HOME_KEYS:
-            record[k].append(out["next", "agents", *k])
+            record[k].append(out[("next", "agents") + k])
         for k in SYSTEM_KEYS:
             record[k].append(out["next", "info", k])
         record["reward"].append(out["next", "reward"].squeeze(-1))
@@ -69,9 +74,9 @@ def assert_matches(env_record, final, reference, day):
     for k, rk in [*HOME_KEYS.items(), *WINDOW_KEYS.items(), *STATE_KEYS.items()]:
         got = env_record[k][day]
         expected = ref(rk).to(got.dtype)
-        torch.testing.assert_close(got, expected, atol=ATOL, rtol=0, msg=lambda m: f"{k}: {m}")
+        torch.testing.assert_close(got, expected, atol=ATOL, rtol=0, msg=lambda m, k=k: f"{k}: {m}")
     for k, rk in [*SYSTEM_KEYS.items(), ("reward", "reward")]:
-        torch.testing.assert_close(env_record[k][day], ref(rk), atol=ATOL, rtol=0, msg=lambda m: f"{k}: {m}")
+        torch.testing.assert_close(env_record[k][day], ref(rk), atol=ATOL, rtol=0, msg=lambda m, k=k: f"{k}: {m}")
     torch.testing.assert_close(final["e_ev_end_kwh"][day], ref("e_ev_end_kwh"), atol=ATOL, rtol=0)
     torch.testing.assert_close(final["t_mass_end_degc"][day], ref("t_mass_end_degc"), atol=ATOL, rtol=0)
     assert float(env_record["reward"][day].sum()) == pytest.approx(-reference["total_cost_gbp"], abs=ATOL)
@@ -122,5 +127,9 @@ def test_baselines_match_reference(kind):
     for day in range(2):
         reference = simulate_day(params, day_from_scenario(scenario, day), kind)
         assert_matches(record, final, reference, day)
-        torch.testing.assert_close(record["action"][day], torch.tensor(reference["actions"], dtype=F64)
-                                   .permute(1, 0, 2), atol=ATOL, rtol=0)  # fmt: skip
+        torch.testing.assert_close(
+            record["action"][day],
+            torch.tensor(reference["actions"], dtype=F64).permute(1, 0, 2),
+            atol=ATOL,
+            rtol=0,
+        )

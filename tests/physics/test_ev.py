@@ -35,8 +35,15 @@ def test_window_forced_charge_and_action_map():
 
 def test_away_step_is_driving_only():
     b, p, d, args = bounds_for([1, 0, 1], [0, 2.5, 0])
-    lo, hi = ev.battery_window(torch.tensor([9.0], dtype=F64), p[:, 1], d[:, 1], b.end_min_kwh[:, 1],
-                               b.end_max_kwh[:, 1], args[3], args[4])  # fmt: skip
+    lo, hi = ev.battery_window(
+        torch.tensor([9.0], dtype=F64),
+        p[:, 1],
+        d[:, 1],
+        b.end_min_kwh[:, 1],
+        b.end_max_kwh[:, 1],
+        args[3],
+        args[4],
+    )
     assert float(lo) == float(hi) == -2.5
     b_in, b_out = ev.battery_flows(lo, p[:, 1])
     assert float(b_in) == float(b_out) == 0.0

@@ -23,11 +23,24 @@ def test_conductances_match_model_table():
     import dataclasses
 
     b = BuildingParams()
-    values = {f.name: torch.tensor([getattr(b, f.name)], dtype=torch.float64)
-              for f in dataclasses.fields(b) if f.name != "has_heating"}  # fmt: skip
+    values = {
+        f.name: torch.tensor([getattr(b, f.name)], dtype=torch.float64)
+        for f in dataclasses.fields(b)
+        if f.name != "has_heating"
+    }
     g = thermal.building_conductances(**values)
-    expected = {"h_tw": 69.7, "h_twd": 82.18, "h_tr": 105.6, "h_tf": 57.6, "h_op": 232.9, "h_em": 260.7,
-                "h1": 74.42, "h2": 156.6, "h3": 146.1, "h_ve": 78.34}  # fmt: skip
+    expected = {
+        "h_tw": 69.7,
+        "h_twd": 82.18,
+        "h_tr": 105.6,
+        "h_tf": 57.6,
+        "h_op": 232.9,
+        "h_em": 260.7,
+        "h1": 74.42,
+        "h2": 156.6,
+        "h3": 146.1,
+        "h_ve": 78.34,
+    }
     for key, value in expected.items():
         assert float(g[key]) == pytest.approx(value, rel=2e-3), key
 
@@ -92,20 +105,47 @@ def test_heating_window_hand_case():
     # T_air_free = 0.5 * 10 + 4 = 9; bounds [14, 22]; gain 2 K/kWh -> h_min = 2.5, h_max = 6.5.
     one = torch.tensor([1.0], dtype=torch.float64)
     h_min, h_max, t_m_free, t_air_free, conflict = thermal.heating_window(
-        10 * one, 1 * one, 4 * one, 14 * one, 22 * one, 100 * one, 0.9 * one, 0.5 * one, 0.4 * one, 2 * one,
+        10 * one,
+        1 * one,
+        4 * one,
+        14 * one,
+        22 * one,
+        100 * one,
+        0.9 * one,
+        0.5 * one,
+        0.4 * one,
+        2 * one,
         torch.tensor([True]),
     )
     assert float(t_air_free) == 9.0 and float(t_m_free) == 10.0
     assert float(h_min) == 2.5 and float(h_max) == 6.5 and not bool(conflict)
     # A low mass ceiling (future too warm) caps h_max below h_min: the least wins and a conflict is flagged.
     h_min, h_max, *_, conflict = thermal.heating_window(
-        10 * one, 1 * one, 4 * one, 14 * one, 22 * one, 10.4 * one, 0.9 * one, 0.5 * one, 0.4 * one, 2 * one,
+        10 * one,
+        1 * one,
+        4 * one,
+        14 * one,
+        22 * one,
+        10.4 * one,
+        0.9 * one,
+        0.5 * one,
+        0.4 * one,
+        2 * one,
         torch.tensor([True]),
     )
     assert float(h_min) == 2.5 and float(h_max) == 2.5 and bool(conflict)
     # Without heating: empty window at zero, never a conflict.
     h_min, h_max, *_, conflict = thermal.heating_window(
-        10 * one, 1 * one, 4 * one, 14 * one, 22 * one, 10.4 * one, 0.9 * one, 0.5 * one, 0.4 * one, 2 * one,
+        10 * one,
+        1 * one,
+        4 * one,
+        14 * one,
+        22 * one,
+        10.4 * one,
+        0.9 * one,
+        0.5 * one,
+        0.4 * one,
+        2 * one,
         torch.tensor([False]),
     )
     assert float(h_min) == 0.0 and float(h_max) == 0.0 and not bool(conflict)

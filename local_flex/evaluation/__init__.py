@@ -1,0 +1,19 @@
+"""Rollouts, baselines and savings metrics (model.md §9)."""
+
+from local_flex.evaluation.baselines import BASELINES, BaselinePolicy, ConstantPolicy
+from local_flex.evaluation.evaluate import baseline_summaries, evaluate_policy
+from local_flex.evaluation.metrics import CostSummary, EvaluationReport, savings_per_home_month
+from local_flex.evaluation.rollout import COST_KEYS, run_policy
+
+__all__ = [
+    "BASELINES",
+    "COST_KEYS",
+    "BaselinePolicy",
+    "ConstantPolicy",
+    "CostSummary",
+    "EvaluationReport",
+    "baseline_summaries",
+    "evaluate_policy",
+    "run_policy",
+    "savings_per_home_month",
+]

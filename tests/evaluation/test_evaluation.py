@@ -1,0 +1,125 @@
+import pytest
+import torch
+from helpers import heterogeneous_params, random_scenario
+from tensordict import TensorDict
+
+from local_flex.evaluation.baselines import BaselinePolicy, ConstantPolicy
+from local_flex.evaluation.evaluate import baseline_summaries, evaluate_policy
+from local_flex.evaluation.metrics import CostSummary, EvaluationReport, savings_per_home_month
+from local_flex.evaluation.rollout import run_policy
+from local_flex.scenario.params import SystemParams
+
+F64 = torch.float64
+
+
+def summary(total, n_homes=2, n_days=3, **terms):
+    base = {
+        "total_gbp": total,
+        "grid_gbp": total,
+        "bill_gbp": total,
+        "emissions_gbp": 0.0,
+        "distribution_gbp": 0.0,
+        "storage_gbp": 0.0,
+    }
+    base.update(terms)
+    return CostSummary(n_homes=n_homes, n_days=n_days, terms_gbp=base)
+
+
+def test_savings_per_home_per_month_formula():
+    # (60 - 48) / (2 homes x 3 days) x 365 / 12 = 2 x 30.4167
+    assert savings_per_home_month(summary(60.0), summary(48.0)) == pytest.approx(2 * 365 / 12)
+    with pytest.raises(ValueError, match="same days"):
+        savings_per_home_month(summary(60.0), summary(48.0, n_days=4))
+
+
+def test_report_fraction_of_optimum_and_percentages():
+    report = EvaluationReport(
+        method=summary(48.0), baseline=summary(60.0), comfort_matched=summary(54.0), optimum=summary(45.0)
+    )
+    assert report.percent_of_baseline() == pytest.approx(20.0)
+    assert report.fraction_of_optimum() == pytest.approx(12.0 / 15.0)
+    assert report.fraction_of_optimum(report.comfort_matched) == pytest.approx(6.0 / 9.0)
+    d = report.to_dict()
+    assert d["fraction_of_optimum"] == pytest.approx(0.8)
+    assert set(d["savings_gbp_per_home_month"]) == {
+        "total",
+        "bill",
+        "emissions",
+        "battery_depreciation",
+        "distribution",
+    }
+    assert "fraction of the optimum" in report.table()
+
+
+def one_home_day(plugged, driving, demand=0.5, t_out=3.0):
+    T = len(plugged)
+    f = lambda x: torch.tensor([x], dtype=F64)  # noqa: E731
+    return TensorDict(
+        {
+            "price_gbp_per_kwh": torch.full((1, T), 0.15, dtype=F64),
+            "carbon_g_per_kwh": torch.full((1, T), 200.0, dtype=F64),
+            "t_out_degc": torch.full((1, T), t_out, dtype=F64),
+            "solar_gain_w": torch.zeros(1, T, dtype=F64),
+            "day_of_week": torch.tensor([0]),
+            "day_of_year": torch.tensor([0]),
+            "homes": TensorDict(
+                {
+                    "demand_kwh": torch.full((1, 1, T), demand, dtype=F64),
+                    "pv_kwh": torch.zeros(1, 1, T, dtype=F64),
+                    "ev_plugged": f(plugged).bool().unsqueeze(0),
+                    "ev_driving_kwh": f(driving).unsqueeze(0),
+                },
+                batch_size=[1, 1],
+            ),
+        },
+        batch_size=[1],
+    )
+
+
+def test_inflexible_baseline_charges_at_once_serves_all_and_heats_to_required():
+    plugged = [1] * 8 + [0] * 3 + [1] * 13
+    driving = [0] * 8 + [4.0, 4.0, 4.0] + [0] * 13
+    params = SystemParams()
+    out = run_policy(
+        one_home_day(plugged, driving),
+        params,
+        BaselinePolicy(params, "inflexible"),
+        dtype=F64,
+        trajectory=True,
+    )["trajectory", "homes"]
+    b_in = out["b_in_kwh"][0, 0]
+    assert b_in[11].item() == pytest.approx(6.6) and b_in[12].item() == pytest.approx(5.4)  # 12 kWh back at once
+    assert b_in[13:].abs().max().item() == 0.0 and out["b_out_kwh"].abs().max().item() == 0.0
+    assert out["consumption_kwh"][0, 0].tolist() == pytest.approx([0.5] * 24)
+    t_air, t_req = out["t_air_degc"][0, 0], params.home_tensors(F64)["t_required_degc"][0]
+    heated = out["heat_kwh"][0, 0] > 1e-9
+    assert heated.sum() > 12
+    torch.testing.assert_close(t_air[heated], t_req[heated])
+
+
+def test_comfort_matched_baseline_heats_to_the_lower_bound_and_costs_less():
+    params = SystemParams()
+    day = one_home_day([1] * 24, [0] * 24)
+    out = run_policy(day, params, BaselinePolicy(params, "comfort_matched"), dtype=F64, trajectory=True)
+    traj = out["trajectory", "homes"]
+    heated = traj["heat_kwh"][0, 0] > 1e-9
+    torch.testing.assert_close(traj["t_air_degc"][0, 0][heated], params.home_tensors(F64)["t_lower_degc"][0][heated])
+    inflexible, comfort = baseline_summaries(day, params, dtype=F64)
+    assert comfort.terms_gbp["total_gbp"] < inflexible.terms_gbp["total_gbp"]
+
+
+def test_evaluate_policy_against_baselines_in_both_modes():
+    params = heterogeneous_params(4)
+    scenario = random_scenario(params, 4, seed=2)
+    reports = [
+        evaluate_policy(ConstantPolicy((0.0, 0.0, 0.5), mode), scenario, params, mode=mode, dtype=F64)
+        for mode in ("hourly", "day_ahead")
+    ]
+    assert reports[0].savings()["total"] == pytest.approx(reports[1].savings()["total"])
+    d = reports[0].to_dict()
+    assert d["n_homes"] == 4 and d["n_days"] == 4
+    assert "fraction_of_optimum" not in d
+    # run_policy splits days into chunks without changing the result
+    a = run_policy(scenario, params, BaselinePolicy(params), dtype=F64)
+    b = run_policy(scenario, params, BaselinePolicy(params), dtype=F64, max_batch_days=3)
+    torch.testing.assert_close(a["total_gbp"], b["total_gbp"])
