@@ -120,7 +120,7 @@ def build_day_tables(
         )
 
     def per_home(key: str) -> torch.Tensor:
-        return homes_p[key].expand(n_days, n_homes)
+        return homes_p[key].expand(n_days, n_homes).contiguous()  # stride-0 inputs slow the recursion ~10x
 
     bounds = ev.energy_bounds(
         plugged,

@@ -1,0 +1,41 @@
+"""Scenarios: typed system parameters and the exogenous inputs of a batch of days (docs/scenarios.md).
+
+- :class:`SystemParams` and its groups: validated parameters (:mod:`local_flex.scenario.params`);
+- :func:`generate_scenario`: the embedded, seeded generator calibrated to a UK January;
+- :func:`load_csv_scenario` / :func:`save_csv_scenario`: real series in a documented CSV layout;
+- :func:`load_gb2021`: the shared GB 2021 price, carbon and temperature series with generated households;
+- :func:`validate_scenario`: structure, values and EV feasibility checks, raising :class:`ScenarioError`.
+"""
+
+from local_flex.scenario.csv_loader import load_csv_scenario, save_csv_scenario
+from local_flex.scenario.gb2021 import default_gb2021_dir, load_gb2021
+from local_flex.scenario.generator import generate_scenario
+from local_flex.scenario.params import (
+    BuildingParams,
+    ComfortParams,
+    EVParams,
+    FlexParams,
+    GridParams,
+    ParameterError,
+    PVParams,
+    SystemParams,
+)
+from local_flex.scenario.validation import ScenarioError, validate_scenario
+
+__all__ = [
+    "BuildingParams",
+    "ComfortParams",
+    "EVParams",
+    "FlexParams",
+    "GridParams",
+    "PVParams",
+    "ParameterError",
+    "ScenarioError",
+    "SystemParams",
+    "default_gb2021_dir",
+    "generate_scenario",
+    "load_csv_scenario",
+    "load_gb2021",
+    "save_csv_scenario",
+    "validate_scenario",
+]
