@@ -14,6 +14,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from local_flex.evaluation import EvaluationReport, baseline_summaries
+from local_flex.evaluation.evaluate import optimum_summary
 from local_flex.io import atomic_write_json
 from local_flex.scenario import SystemParams
 from local_flex.scenario.sources import DataConfig, load_splits
@@ -32,11 +33,7 @@ def main(cfg: DictConfig) -> dict:
     dtype = DTYPES[cfg.dtype]
     _, days = load_splits(DataConfig.from_dict(cfg.data), params, cfg.seed, dtype=dtype)
     inflexible, comfort = baseline_summaries(days, params, dtype=dtype, device=cfg.device)
-    optimum = None
-    if cfg.optimum:
-        from local_flex.optim import optimum_summary
-
-        optimum = optimum_summary(days, params)
+    optimum = optimum_summary(days, params) if cfg.optimum else None
     report = EvaluationReport(
         method=comfort, baseline=inflexible, comfort_matched=comfort, optimum=optimum, name="comfort_matched"
     )

@@ -211,6 +211,14 @@ class FlexEnv(EnvBase):
         self._rng.manual_seed(0 if seed is None else int(seed))
         self._cursor = 0
 
+    def sampler_state(self) -> dict:
+        """State of the day sampler (generator and cursor), for checkpoints."""
+        return {"rng": self._rng.get_state(), "cursor": self._cursor}
+
+    def load_sampler_state(self, state: dict) -> None:
+        self._rng.set_state(state["rng"])
+        self._cursor = int(state["cursor"])
+
     def _draw_days(self, count: int) -> torch.Tensor:
         if self.day_sampling == "random":
             days = torch.randint(self.n_days, (count,), generator=self._rng)

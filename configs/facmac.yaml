@@ -1,0 +1,72 @@
+# python -m trainers.facmac : FACMAC (and the MADDPG / IDDPG comparators) on the residential energy system.
+# Every value below is a hyperparameter; override any of them on the command line, e.g.
+#   python -m trainers.facmac n_homes=30 seed=3 algo.hysteresis_beta=null model.actor=linear device=cuda
+defaults:
+  - system: default
+  - data: generator
+  - _self_
+
+n_homes: 10
+seed: 0
+device: cpu
+mode: day_ahead               # day_ahead (one [T, 3] plan per home and day) | hourly (one action per step)
+
+observation:                  # what each home sees (docs/environment.md); public grid cost + its own series
+  forecast: [grid_cost, t_out, ev_plugged, ev_driving, demand, pv]
+  local: null                 # null = the mode's default local scalars
+  horizon_steps: null
+
+model:
+  actor: conv                 # conv (Conv1d k=3 over the forecast, then dense) | linear (dense only)
+  conv_channels: 5
+  actor_hidden: [500, 500]
+  critic_hidden: [500]
+  mixer: qmix                 # qmix | qmix_hyper2 | vdn
+  mixer_embed_dim: 64
+  hyper_hidden: 64
+
+algo:
+  loss: facmac                # facmac | maddpg (one centralised critic) | iddpg (independent critics)
+  hysteresis_beta: 0.1        # weight of negative TD errors; null = plain TD
+  action_l2: 1.0e-3           # actor regulariser on the pre-tanh output
+  supervised_coef: 1.0        # C of the supervised demonstration loss; 0 = off
+  q_filter: false
+  gamma: 0.85                 # irrelevant in day-ahead mode (one-step episodes)
+  tau: 0.001                  # soft target update
+  loss_function: l2
+  reward: savings             # savings (per-home savings vs the comfort-matched baseline of that day) | cost
+
+optim:
+  actor_lr: 1.0e-3
+  critic_lr: 5.0e-4
+  adam_eps: 0.01
+  grad_clip_norm: 10.0
+
+collect:
+  days_per_iteration: 16      # days simulated per collection (env batch)
+  exploration_sigma: 0.1
+
+replay:
+  capacity: 4096              # exploration transitions kept
+  batch_size: 64
+  demo_days: 64               # training days solved by the optimiser for demonstrations (0 = none)
+  demo_fraction: 0.25         # exact share of demonstrations in every batch
+  demo_anneal_updates: null   # decay the share linearly to 0 over this many updates (null = constant)
+
+train:
+  iterations: 150
+  updates_per_iteration: 16
+  warmup_iterations: 2        # collect before the first update
+  eval_every: 25
+  checkpoint_every: 25
+  stop_after_iterations: null # stop early (as if killed) after this many iterations; for tests of resume
+
+resume: null                  # a run folder (or checkpoint file) to continue
+cache_dir: .cache/local_flex  # demonstration store
+results_file: results.json
+
+hydra:
+  run:
+    dir: outputs/facmac/${now:%Y-%m-%d_%H-%M-%S}_${algo.loss}_n${n_homes}_seed${seed}
+  job:
+    chdir: false

@@ -1,0 +1,180 @@
+"""FACMAC: factored multi-agent centralised policy gradients, with hysteretic TD and a supervised demonstration term.
+
+Built on TorchRL's :class:`~torchrl.objectives.DDPGLoss`, whose value network here is the factored critic
+``TensorDictSequential(per-agent critic, mixer)`` producing ``Q_tot``. Stock DDPGLoss with that value network is
+FACMAC's core; this class adds (model.md §10):
+
+- **hysteresis** (per sample): the TD error ``delta = y - Q_tot`` weighs 1 where positive and ``beta`` (= beta/alpha,
+  default 0.1) where negative; ``hysteresis_beta=None`` (or 1) is plain TD;
+- an **action regulariser** ``action_l2 * mean(param^2)`` on the actor's unbounded output (before the tanh map);
+- a **supervised term** ``supervised_coef * sum_t (a_demo - mu(o))^2`` on the samples that carry an optimiser
+  action (``is_demo``), with gradient to the actor; ``q_filter=True`` keeps it only where the demonstration is
+  valued above the actor's action by the current critic (``Q_tot(o, a_demo) > Q_tot(o, mu(o))``).
+
+The targets use the target actor, critic and mixer (``delay_actor=delay_value=True``); update them with
+:class:`torchrl.objectives.SoftUpdate`. Losses returned: ``loss_value`` (critic and mixer parameters),
+``loss_actor`` and ``loss_supervised`` (actor parameters), plus detached diagnostics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey
+from torchrl.objectives import DDPGLoss
+from torchrl.objectives.utils import distance_loss
+
+
+class FACMACLoss(DDPGLoss):
+    """FACMAC loss (see the module docstring).
+
+    Args:
+        actor_network: the shared actor writing ``("agents", "action")`` and its pre-squash ``("agents", "param")``.
+        value_network: the factored critic writing ``"state_action_value"`` (Q_tot, ``[*B, 1]``).
+        hysteresis_beta: weight of negative TD errors (``None`` or 1: plain TD).
+        action_l2: weight of the action regulariser.
+        supervised_coef: weight C of the supervised term (0 disables it).
+        q_filter: apply the supervised term only where the critic prefers the demonstration.
+        loss_function: ``"l2"``, ``"l1"`` or ``"smooth_l1"`` for the TD error.
+    """
+
+    @dataclass
+    class _AcceptedKeys(DDPGLoss._AcceptedKeys):
+        """Keys read by the loss (change them with :meth:`set_keys`).
+
+        Attributes:
+            state_action_value: Q_tot written by the value network.
+            action: the joint action.
+            actor_param: the actor's unbounded output (for the regulariser).
+            demo_action: the optimiser's action of a demonstration sample.
+            is_demo: ``[*B]`` bool, the sample carries a demonstration.
+        """
+
+        action: NestedKey = ("agents", "action")
+        actor_param: NestedKey = ("agents", "param")
+        demo_action: NestedKey = ("agents", "demo_action")
+        is_demo: NestedKey = "is_demo"
+
+    tensor_keys: _AcceptedKeys
+    default_keys = _AcceptedKeys
+
+    def __init__(
+        self,
+        actor_network: TensorDictModule,
+        value_network: TensorDictModule,
+        *,
+        hysteresis_beta: float | None = 0.1,
+        action_l2: float = 1e-3,
+        supervised_coef: float = 0.0,
+        q_filter: bool = False,
+        loss_function: str = "l2",
+    ):
+        if hysteresis_beta is not None and not 0.0 < hysteresis_beta <= 1.0:
+            raise ValueError(f"hysteresis_beta = {hysteresis_beta!r}: must lie in (0, 1] (or None for plain TD)")
+        if action_l2 < 0 or supervised_coef < 0:
+            raise ValueError(f"action_l2 = {action_l2!r}, supervised_coef = {supervised_coef!r}: must be >= 0")
+        super().__init__(actor_network, value_network, loss_function=loss_function, delay_actor=True, delay_value=True)
+        self.hysteresis_beta = None if hysteresis_beta in (None, 1.0) else float(hysteresis_beta)
+        self.action_l2 = float(action_l2)
+        self.supervised_coef = float(supervised_coef)
+        self.q_filter = bool(q_filter)
+
+    def _set_in_keys(self):
+        super()._set_in_keys()
+        if self.supervised_coef > 0:
+            self._in_keys = sorted({*self._in_keys, self.tensor_keys.demo_action, self.tensor_keys.is_demo}, key=str)
+
+    # ------------------------------------------------------------------ value
+    def _target_value(self, tensordict: TensorDictBase) -> torch.Tensor:
+        terminated = tensordict.get(("next", self.tensor_keys.terminated))
+        if bool(terminated.all()):
+            # Every sample ends its episode (day-ahead mode): the target is the reward, no bootstrap needed.
+            return tensordict.get(("next", self.tensor_keys.reward)).squeeze(-1)
+        return self.value_estimator.value_estimate(tensordict, target_params=self._cached_target_params).squeeze(-1)
+
+    def loss_value(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        td_copy = tensordict.select(*self.value_network.in_keys, strict=False).detach()
+        with self.value_network_params.to_module(self.value_network, preserve_module_state=False):
+            self.value_network(td_copy)
+        predicted = td_copy.get(self.tensor_keys.state_action_value).squeeze(-1)
+        target = self._target_value(tensordict).to(predicted.dtype)
+        delta = (target - predicted).detach()
+        loss = distance_loss(predicted, target, loss_function=self.loss_function)
+        if self.hysteresis_beta is not None:
+            loss = loss * torch.where(delta > 0, 1.0, self.hysteresis_beta).to(loss.dtype)
+        tensordict.set(self.tensor_keys.priority, delta.pow(2), inplace=True)
+        metadata = {
+            "td_error": delta.abs().mean(),
+            "pred_value": predicted.detach().mean(),
+            "target_value": target.mean(),
+            "negative_td_share": (delta <= 0).float().mean(),
+        }
+        return loss.mean(), metadata
+
+    # ------------------------------------------------------------------ actor
+    def _q_tot(self, td: TensorDictBase) -> torch.Tensor:
+        with self._cached_detached_value_params.to_module(self.value_network, preserve_module_state=False):
+            return self.value_network(td).get(self.tensor_keys.state_action_value).squeeze(-1)
+
+    def _actor_pass(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, torch.Tensor]:
+        """The actor's action on the samples' observations and its Q_tot under the (detached) critic."""
+        td_copy = tensordict.select(*self.actor_in_keys, *self.value_exclusive_keys, strict=False).detach()
+        with self.actor_network_params.to_module(self.actor_network, preserve_module_state=False):
+            td_copy = self.actor_network(td_copy)
+        return td_copy, self._q_tot(td_copy)
+
+    def _policy_loss(self, td_actor: TensorDictBase, q_actor: torch.Tensor) -> torch.Tensor:
+        param = td_actor.get(self.tensor_keys.actor_param)
+        regulariser = param.pow(2).reshape(param.shape[0], -1).mean(-1)
+        return (-q_actor + self.action_l2 * regulariser).mean()
+
+    def loss_actor(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        """``-Q_tot(o, mu(o)) + action_l2 * mean(param^2)`` through the current mixer."""
+        td_actor, q_actor = self._actor_pass(tensordict)
+        return self._policy_loss(td_actor, q_actor), {"q_actor": q_actor.detach().mean()}
+
+    def loss_supervised(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """``C * sum_t (a_demo - mu(o))^2`` averaged over homes and demonstration samples, and the used share."""
+        td_actor, q_actor = self._actor_pass(tensordict)
+        return self._supervised_term(tensordict, td_actor, q_actor)
+
+    def _supervised_term(self, tensordict: TensorDictBase, td_actor: TensorDictBase, q_actor: torch.Tensor):
+        zero = q_actor.new_zeros(())
+        if self.supervised_coef == 0.0 or self.tensor_keys.is_demo not in tensordict.keys(True):
+            return zero, zero
+        is_demo = tensordict.get(self.tensor_keys.is_demo).reshape(-1).bool()
+        if not bool(is_demo.any()):
+            return zero, zero
+        demo = tensordict.get(self.tensor_keys.demo_action).to(q_actor.dtype)
+        action = td_actor.get(self.tensor_keys.action)
+        agents_dim = 1
+        # Sum over the action (and plan) dimensions, mean over the homes.
+        per_sample = (demo - action).pow(2).flatten(agents_dim + 1).sum(-1).mean(-1)
+        mask = is_demo
+        if self.q_filter:
+            td_demo = td_actor.clone(False)
+            td_demo.set(self.tensor_keys.action, demo)
+            with torch.no_grad():
+                mask = mask & (self._q_tot(td_demo) > q_actor.detach())
+        used = mask.to(per_sample.dtype)
+        loss = self.supervised_coef * (per_sample * used).sum() / used.sum().clamp(min=1.0)
+        return loss, used.mean()
+
+    # ------------------------------------------------------------------ all terms
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        loss_value, metadata = self.loss_value(tensordict)
+        td_actor, q_actor = self._actor_pass(tensordict)
+        loss_actor = self._policy_loss(td_actor, q_actor)
+        loss_supervised, demo_share = self._supervised_term(tensordict, td_actor, q_actor)
+        metadata["q_actor"] = q_actor.detach().mean()
+        out = TensorDict(
+            {"loss_value": loss_value, "loss_actor": loss_actor, "loss_supervised": loss_supervised,
+             "supervised_share": demo_share, **metadata},
+            batch_size=[],
+        )  # fmt: skip
+        self._clear_weakrefs(tensordict, out, "value_network_params", "target_value_network_params",
+                             "target_actor_network_params", "actor_network_params")  # fmt: skip
+        return out

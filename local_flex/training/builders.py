@@ -1,0 +1,203 @@
+"""Factories that turn the training configuration into TorchRL modules and losses.
+
+Each config group is a frozen dataclass validated at the edge (unknown keys and bad values raise, naming the
+field); the trainer passes each builder the specs and config it needs, nothing more.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
+from torchrl.objectives import DDPGLoss, LossModule, SoftUpdate, ValueEstimators
+
+from local_flex.envs.flex_env import FlexEnv
+from local_flex.modules.actors import ACTOR_KINDS, make_actor
+from local_flex.modules.critics import agent_input_size, make_agent_critic, make_central_critic
+from local_flex.modules.mixers import MIXER_KINDS, make_mixer
+from local_flex.objectives.facmac import FACMACLoss
+
+LOSS_KINDS = ("facmac", "maddpg", "iddpg")
+REWARDS = ("savings", "cost")
+
+
+def _from_dict(cls, config: Mapping[str, Any] | None, group: str):
+    config = dict(config or {})
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(config) - names)
+    if unknown:
+        raise ValueError(f"unknown field {group}.{unknown[0]}; valid: {sorted(names)}")
+    for key, value in config.items():
+        if isinstance(value, Sequence) and not isinstance(value, str):  # lists, OmegaConf ListConfigs
+            config[key] = tuple(value)
+    return cls(**config)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Network sizes (configs/facmac.yaml ``model``)."""
+
+    actor: str = "conv"
+    conv_channels: int = 5
+    actor_hidden: tuple[int, ...] = (500, 500)
+    critic_hidden: tuple[int, ...] = (500,)
+    mixer: str = "qmix"
+    mixer_embed_dim: int = 64
+    hyper_hidden: int = 64
+
+    def __post_init__(self):
+        if self.actor not in ACTOR_KINDS:
+            raise ValueError(f"model.actor = {self.actor!r}: must be one of {ACTOR_KINDS}")
+        if self.mixer not in MIXER_KINDS:
+            raise ValueError(f"model.mixer = {self.mixer!r}: must be one of {MIXER_KINDS}")
+        for name in ("conv_channels", "mixer_embed_dim", "hyper_hidden"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"model.{name} = {getattr(self, name)!r}: must be >= 1")
+
+    @classmethod
+    def from_dict(cls, config):
+        return _from_dict(cls, config, "model")
+
+
+@dataclass(frozen=True)
+class AlgoConfig:
+    """Loss and its coefficients (configs/facmac.yaml ``algo``)."""
+
+    loss: str = "facmac"
+    hysteresis_beta: float | None = 0.1
+    action_l2: float = 1e-3
+    supervised_coef: float = 1.0
+    q_filter: bool = False
+    gamma: float = 0.85
+    tau: float = 0.001
+    loss_function: str = "l2"
+    reward: str = "savings"
+    """``"savings"``: per-home savings against the comfort-matched baseline of the same day; ``"cost"``: minus
+    the system's cost in GBP, as the environment emits it."""
+
+    def __post_init__(self):
+        if self.reward not in REWARDS:
+            raise ValueError(f"algo.reward = {self.reward!r}: must be one of {REWARDS}")
+        if self.loss not in LOSS_KINDS:
+            raise ValueError(f"algo.loss = {self.loss!r}: must be one of {LOSS_KINDS}")
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ValueError(f"algo.gamma = {self.gamma!r}: must lie in [0, 1]")
+        if not 0.0 < self.tau <= 1.0:
+            raise ValueError(f"algo.tau = {self.tau!r}: must lie in (0, 1]")
+
+    @classmethod
+    def from_dict(cls, config):
+        return _from_dict(cls, config, "algo")
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    """Adam settings (configs/facmac.yaml ``optim``)."""
+
+    actor_lr: float = 1e-3
+    critic_lr: float = 5e-4
+    adam_eps: float = 0.01
+    grad_clip_norm: float | None = 10.0
+
+    def __post_init__(self):
+        for name in ("actor_lr", "critic_lr", "adam_eps"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"optim.{name} = {getattr(self, name)!r}: must be > 0")
+
+    @classmethod
+    def from_dict(cls, config):
+        return _from_dict(cls, config, "optim")
+
+
+@dataclass
+class Learner:
+    """What the training loop needs: the actor, the loss, the target updater and one optimiser per group."""
+
+    actor: TensorDictSequential
+    loss: LossModule
+    target_updater: SoftUpdate
+    optimizers: dict[str, torch.optim.Optimizer] = field(default_factory=dict)
+    grad_clip_norm: float | None = None
+
+    def update(self, batch: TensorDictBase) -> dict[str, float]:
+        """One gradient step on every ``loss_*`` term, then a soft update of the targets."""
+        losses = self.loss(batch)
+        total = sum(v for k, v in losses.items() if k.startswith("loss_"))
+        for opt in self.optimizers.values():
+            opt.zero_grad(set_to_none=True)
+        total.backward()
+        if self.grad_clip_norm is not None:
+            for opt in self.optimizers.values():
+                params = [p for group in opt.param_groups for p in group["params"]]
+                torch.nn.utils.clip_grad_norm_(params, self.grad_clip_norm)
+        for opt in self.optimizers.values():
+            opt.step()
+        self.target_updater.step()
+        return {k: float(v.detach().float().mean()) for k, v in losses.items()}
+
+    def state_dict(self) -> dict:
+        return {"loss": self.loss.state_dict(), "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()}}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.loss.load_state_dict(state["loss"])
+        for key, opt in self.optimizers.items():
+            opt.load_state_dict(state["optimizers"][key])
+
+
+def build_actor(env: FlexEnv, model: ModelConfig) -> TensorDictSequential:
+    """The shared actor for ``env``'s observation and action specs."""
+    obs = env.observations
+    spec = env.full_action_spec_unbatched["agents", "action"]
+    return make_actor(spec, obs.n_forecast, obs.horizon, obs.n_local, kind=model.actor,
+                      conv_channels=model.conv_channels, hidden=model.actor_hidden).to(env.device)  # fmt: skip
+
+
+def build_learner(env: FlexEnv, actor: TensorDictSequential, model: ModelConfig, algo: AlgoConfig,
+                  optim: OptimConfig) -> Learner:  # fmt: skip
+    """Critic (and mixer) for ``algo.loss``, the loss, soft target updates and the two Adam optimisers."""
+    obs = env.observations
+    n = env.n_homes
+    action_numel = int(env.full_action_spec_unbatched["agents", "action"].shape[1:].numel())
+    agent_inputs = agent_input_size(obs.n_forecast, obs.horizon, obs.n_local, action_numel)
+    if algo.loss == "maddpg":
+        value = make_central_critic(obs.state_size, n * action_numel, hidden=model.critic_hidden)
+    else:
+        value = make_agent_critic(n, agent_inputs, hidden=model.critic_hidden)
+        if algo.loss == "facmac":
+            value = TensorDictSequential(value, make_mixer(model.mixer, obs.state_size, n, embed_dim=model.mixer_embed_dim,
+                                                           hyper_hidden=model.hyper_hidden))  # fmt: skip
+    value = value.to(env.device)
+    if algo.loss == "facmac":
+        loss: LossModule = FACMACLoss(actor, value, hysteresis_beta=algo.hysteresis_beta, action_l2=algo.action_l2,
+                                      supervised_coef=algo.supervised_coef, q_filter=algo.q_filter,
+                                      loss_function=algo.loss_function)  # fmt: skip
+    else:
+        loss = DDPGLoss(actor, value, loss_function=algo.loss_function, delay_actor=True, delay_value=True)
+        if algo.loss == "iddpg":
+            # Independent critics: every home's Q_i regresses the shared reward.
+            loss.set_keys(state_action_value=("agents", "state_action_value"), reward=("agents", "reward"),
+                          done=("agents", "done"), terminated=("agents", "terminated"))  # fmt: skip
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=algo.gamma)
+    actor_params = list(loss.actor_network_params.flatten_keys().values())
+    value_params = list(loss.value_network_params.flatten_keys().values())
+    optimizers = {
+        "actor": torch.optim.Adam(actor_params, lr=optim.actor_lr, eps=optim.adam_eps),
+        "critic": torch.optim.Adam(value_params, lr=optim.critic_lr, eps=optim.adam_eps),
+    }
+    return Learner(actor, loss, SoftUpdate(loss, tau=algo.tau), optimizers, optim.grad_clip_norm)
+
+
+def add_agent_targets(batch: TensorDictBase) -> TensorDictBase:
+    """Copy the shared reward and done flags to every home (``("next", "agents", k)``) for independent critics."""
+    nxt = batch.get("next")
+    agents = nxt.get("agents")
+    n = agents.batch_size[-1]
+    for key in ("reward", "done", "terminated"):
+        value = nxt.get(key)
+        agents.set(key, value.unsqueeze(-2).expand(*value.shape[:-1], n, value.shape[-1]))
+    return batch

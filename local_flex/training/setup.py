@@ -1,0 +1,116 @@
+"""Pieces a training script composes: parameters from a config, reward baselines, demonstrations, evaluation."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import EnvBase
+
+from local_flex.envs.observations import ObservationConfig
+from local_flex.evaluation import BaselinePolicy, CostSummary, EvaluationReport, baseline_summaries, run_policy
+from local_flex.evaluation.evaluate import evaluate_policy, optimum_summary
+from local_flex.scenario.params import SystemParams
+
+log = logging.getLogger(__name__)
+DTYPES = {"float32": torch.float32, "float64": torch.float64}
+
+
+def system_params(system: Mapping[str, Any], n_homes: int) -> SystemParams:
+    """Validated parameters from the ``system`` config group and the job's ``n_homes``."""
+    return SystemParams.from_dict({**dict(system), "n_homes": n_homes})
+
+
+def observation_config(config: Mapping[str, Any]) -> ObservationConfig:
+    known = {"forecast", "local", "horizon_steps", "full_state"}
+    unknown = sorted(set(config) - known)
+    if unknown:
+        raise ValueError(f"unknown field observation.{unknown[0]}; valid: {sorted(known)}")
+    local = config.get("local")
+    return ObservationConfig(
+        forecast=tuple(config.get("forecast", ("grid_cost",))),
+        local=None if local is None else tuple(local),
+        horizon_steps=config.get("horizon_steps"),
+        full_state=bool(config.get("full_state", False)),
+    )
+
+
+def baseline_rewards(scenario: TensorDictBase, params: SystemParams, mode: str, device="cpu") -> torch.Tensor:
+    """Reward of the comfort-matched baseline on every day of ``scenario``: ``[days]`` (day-ahead, the day's
+    total) or ``[days, T]`` (hourly, per step). Minus its cost, in GBP for the whole system."""
+    days = run_policy(scenario, params, BaselinePolicy(params, "comfort_matched").to(device), device=device,
+                      trajectory=mode == "hourly")  # fmt: skip
+    if mode == "day_ahead":
+        return -days.get("total_gbp")
+    traj = days.get("trajectory")
+    return -(traj.get("grid_gbp") + traj.get("distribution_gbp") + traj.get("storage_gbp"))
+
+
+class PlanPolicy(TensorDictModuleBase):
+    """Plays given actions: ``plans[day]`` (``[days, n, T, 3]``), the whole plan (day-ahead) or step ``t`` (hourly)."""
+
+    in_keys = ["day_index", "step"]
+    out_keys = [("agents", "action")]
+
+    def __init__(self, plans: torch.Tensor, mode: str):
+        super().__init__()
+        self.register_buffer("plans", plans)
+        self.mode = mode
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        day = tensordict.get("day_index").reshape(-1)
+        plan = self.plans[day]
+        if self.mode == "hourly":
+            step = tensordict.get("step").reshape(-1).clamp(max=plan.shape[2] - 1)
+            plan = plan[torch.arange(plan.shape[0], device=plan.device), :, step]
+        tensordict.set(("agents", "action"), plan.to(tensordict.get(("agents", "observation", "local")).dtype))
+        return tensordict
+
+
+def transitions(env: EnvBase, policy, n_steps: int) -> TensorDictBase:
+    """One episode of every slot of ``env`` as flat transitions ``[slots * steps]`` (without the actor's param)."""
+    with torch.no_grad():
+        rollout = env.rollout(n_steps, policy, break_when_any_done=False)
+    return rollout.exclude(("agents", "param")).reshape(-1)
+
+
+@dataclass
+class EvaluationContext:
+    """Held-out days with their baselines (and optimum) computed once; evaluates a policy deterministically."""
+
+    days: TensorDictBase
+    params: SystemParams
+    mode: str
+    observation: ObservationConfig
+    baselines: tuple[CostSummary, CostSummary]
+    optimum: CostSummary | None
+    device: Any = "cpu"
+
+    @classmethod
+    def build(cls, days, params, mode, observation, *, with_optimum: bool, cache_dir: str | Path | None = None,
+              device="cpu") -> EvaluationContext:  # fmt: skip
+        baselines = baseline_summaries(days, params, device=device)
+        optimum = optimum_summary(days, params) if with_optimum else None
+        return cls(days, params, mode, observation, baselines, optimum, device)
+
+    def evaluate(self, policy, name: str = "method") -> EvaluationReport:
+        return evaluate_policy(policy, self.days, self.params, mode=self.mode, observation=self.observation,
+                               optimum=self.optimum, baselines=self.baselines, name=name,
+                               device=self.device)  # fmt: skip
+
+
+def demonstration_plans(days: TensorDictBase, params: SystemParams, *, cache_dir: str | Path, n_workers: int = 1):
+    """The optimum's actions on ``days`` as plans ``[days, n, T, 3]`` (cached on disk by content hash).
+
+    The same plan drives both modes: day-ahead applies it at once, hourly one step at a time.
+    """
+    from local_flex.optim import DemonstrationStore
+
+    demos = DemonstrationStore(cache_dir).get(days, params, modes=("day_ahead",), n_workers=n_workers)
+    return demos.get(("day_ahead", "steps", "agents", "action"))

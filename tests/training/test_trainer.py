@@ -1,0 +1,77 @@
+"""The training script end to end: learning beats the baselines, resume is exact, every loss runs, CSV data works."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from local_flex.scenario import SystemParams, generate_scenario, save_csv_scenario
+from trainers.facmac import train
+
+CONFIGS = str(Path(__file__).resolve().parents[2] / "configs")
+TINY = ["n_homes=3", "data.train_days=24", "data.eval_days=6", "replay.demo_days=8", "collect.days_per_iteration=4",
+        "train.updates_per_iteration=2", "train.eval_every=3", "train.checkpoint_every=2", "replay.batch_size=16",
+        "model.actor_hidden=[32,32]", "model.critic_hidden=[32]"]  # fmt: skip
+
+
+def run(tmp_path: Path, overrides: list[str], name: str = "run") -> dict:
+    run_dir = tmp_path / name
+    with initialize_config_dir(config_dir=CONFIGS, version_base=None):
+        cfg = compose("facmac", overrides=[*TINY, f"cache_dir={tmp_path / 'cache'}", *overrides])
+    run_dir.mkdir(parents=True, exist_ok=True)
+    return train(cfg, run_dir)
+
+
+def test_training_beats_both_baselines_on_held_out_days(tmp_path):
+    """The script as a user runs it (a subprocess), on a small problem with a fixed seed (well under 60 s)."""
+    cmd = [sys.executable, "-m", "trainers.facmac", *TINY, "train.iterations=24", "seed=0",
+           f"cache_dir={tmp_path / 'cache'}", f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
+    subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=300,
+                   cwd=Path(__file__).resolve().parents[2])  # fmt: skip
+    results = json.loads((tmp_path / "run" / "results.json").read_text())
+    report = results["report"]
+    assert report["savings_gbp_per_home_month"]["total"] > 0
+    assert report["savings_vs_comfort_matched_gbp_per_home_month"]["total"] > 0
+    assert report["fraction_of_optimum"] > 0.5
+    assert (tmp_path / "run" / "actor.pt").exists() and (tmp_path / "run" / "metrics.csv").exists()
+
+
+def test_resume_ends_where_the_uninterrupted_run_does(tmp_path):
+    whole = run(tmp_path, ["train.iterations=6"], "whole")
+    run(tmp_path, ["train.iterations=6", "train.stop_after_iterations=4"], "killed")
+    with initialize_config_dir(config_dir=CONFIGS, version_base=None):
+        cfg = compose("facmac", overrides=[*TINY, f"cache_dir={tmp_path / 'cache'}", "train.iterations=6",
+                                           f"resume={tmp_path / 'killed'}"])  # fmt: skip
+    resumed = train(cfg, tmp_path / "killed")
+    a = torch.load(tmp_path / "whole" / "actor.pt", weights_only=True)["state_dict"]
+    b = torch.load(tmp_path / "killed" / "actor.pt", weights_only=True)["state_dict"]
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
+    assert whole["report"]["savings_gbp_per_home_month"] == resumed["report"]["savings_gbp_per_home_month"]
+
+
+@pytest.mark.parametrize("overrides", [["algo.loss=maddpg"], ["algo.loss=iddpg"], ["mode=hourly", "replay.demo_days=2"],
+                                       ["model.actor=linear", "algo.hysteresis_beta=null", "algo.supervised_coef=0",
+                                        "model.mixer=qmix_hyper2", "algo.reward=cost"]])  # fmt: skip
+def test_every_loss_and_mode_runs_through_the_same_trainer(tmp_path, overrides):
+    results = run(tmp_path, ["train.iterations=3", "train.warmup_iterations=1", *overrides])
+    assert results["report"]["n_homes"] == 3
+
+
+def test_trains_on_a_csv_scenario(tmp_path):
+    params = SystemParams(n_homes=3)
+    save_csv_scenario(generate_scenario(params, 20, seed=4), params, tmp_path / "system.csv", tmp_path / "homes.csv")
+    results = run(tmp_path, ["data=csv", f"data.path={tmp_path}", "data.eval_days=4", "train.iterations=2",
+                             "train.warmup_iterations=1"])  # fmt: skip
+    assert results["report"]["n_days"] == 4
+
+
+def test_bad_config_values_name_the_field(tmp_path):
+    with pytest.raises(ValueError, match="algo.loss = 'ppo'"):
+        run(tmp_path, ["algo.loss=ppo"])
+    with pytest.raises(ValueError, match="unknown field model.actors"):
+        run(tmp_path, ["+model.actors=conv"])

@@ -1,0 +1,180 @@
+"""Train FACMAC (or the MADDPG / IDDPG comparators) on the residential energy system: ``python -m trainers.facmac``.
+
+Reads top-down: seed -> scenario -> env -> modules -> loss -> demonstrations and replay -> loop (collect, update,
+evaluate, checkpoint) -> final evaluation and results JSON. Every hyperparameter is in ``configs/facmac.yaml``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+from tensordict.nn import TensorDictSequential
+from torchrl.envs import TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from tqdm import tqdm
+
+from local_flex.envs import FlexEnv
+from local_flex.envs.transforms import SavingsReward
+from local_flex.execution import ActorSpec, save_actor
+from local_flex.io import atomic_write_bytes, atomic_write_json
+from local_flex.modules.exploration import GaussianExploration
+from local_flex.scenario.sources import DataConfig, load_splits
+from local_flex.training.builders import (
+    AlgoConfig,
+    ModelConfig,
+    OptimConfig,
+    add_agent_targets,
+    build_actor,
+    build_learner,
+)
+from local_flex.training.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from local_flex.training.logger import MetricLogger
+from local_flex.training.replay import DemoMixReplay
+from local_flex.training.setup import (
+    EvaluationContext,
+    PlanPolicy,
+    baseline_rewards,
+    demonstration_plans,
+    observation_config,
+    system_params,
+    transitions,
+)
+
+log = logging.getLogger(__name__)
+
+
+def make_env(days, params, cfg, observation, reward_baseline, batch_size, sampling):
+    """The base FlexEnv and the env to collect from (with the savings reward when a baseline is given)."""
+    base = FlexEnv(days, params, mode=cfg.mode, batch_size=batch_size, day_sampling=sampling,
+                   observation=observation, log_info=False, device=cfg.device, seed=cfg.seed)  # fmt: skip
+    if reward_baseline is None:
+        return base, base
+    return base, TransformedEnv(base, SavingsReward(reward_baseline.to(cfg.device), scale=1.0 / params.n_homes))
+
+
+def train(cfg: DictConfig, run_dir: Path) -> dict:
+    start = time.perf_counter()
+    torch.manual_seed(cfg.seed)
+    params = system_params(OmegaConf.to_container(cfg.system, resolve=True), cfg.n_homes)
+    observation = observation_config(OmegaConf.to_container(cfg.observation, resolve=True))
+    model, algo = ModelConfig.from_dict(cfg.model), AlgoConfig.from_dict(cfg.algo)
+    optim = OptimConfig.from_dict(cfg.optim)
+    train_days, eval_days = load_splits(DataConfig.from_dict(cfg.data), params, cfg.seed)
+    steps = 1 if cfg.mode == "day_ahead" else params.n_steps
+
+    # Environment: random training days; reward as savings per home against the comfort-matched baseline.
+    baseline = baseline_rewards(train_days, params, cfg.mode) if algo.reward == "savings" else None
+    base_env, env = make_env(train_days, params, cfg, observation, baseline, cfg.collect.days_per_iteration, "random")
+    actor = build_actor(base_env, model)
+    learner = build_learner(base_env, actor, model, algo, optim)
+    noise = GaussianExploration(env.full_action_spec_unbatched["agents", "action"], cfg.collect.exploration_sigma,
+                                torch.Generator().manual_seed(cfg.seed + 1))  # fmt: skip
+    explore = TensorDictSequential(actor, noise)
+
+    # Demonstrations: the optimum of the first demo_days training days, replayed through the same env.
+    demos = None
+    if cfg.replay.demo_days > 0:
+        demo_days = train_days[: cfg.replay.demo_days]
+        plans = demonstration_plans(demo_days, params, cache_dir=cfg.cache_dir)
+        demo_baseline = None if baseline is None else baseline[: cfg.replay.demo_days]
+        _, demo_env = make_env(
+            demo_days, params, cfg, observation, demo_baseline, demo_days.batch_size[0], "sequential"
+        )
+        demos = transitions(demo_env, PlanPolicy(plans.to(cfg.device), cfg.mode), steps)
+    replay = DemoMixReplay(cfg.replay.capacity, demos, cfg.replay.demo_fraction, cfg.replay.demo_anneal_updates,
+                           seed=cfg.seed + 2, device=cfg.device)  # fmt: skip
+    evaluation = EvaluationContext.build(eval_days, params, cfg.mode, observation, with_optimum=True,
+                                         device=cfg.device)  # fmt: skip
+
+    first, elapsed_before, history = 0, 0.0, []
+    checkpoint = latest_checkpoint(run_dir / "checkpoints") if cfg.resume else None
+    if checkpoint is not None:
+        state = load_checkpoint(checkpoint, map_location=cfg.device)
+        learner.load_state_dict(state["learner"])
+        replay.load_state_dict(state["replay"])
+        noise.generator.set_state(state["noise_rng"])
+        base_env.load_sampler_state(state["env_sampler"])
+        torch.set_rng_state(state["torch_rng"])
+        first, elapsed_before, history = state["iteration"], state["elapsed_s"], state["history"]
+        log.info("resumed from %s at iteration %d", checkpoint, first)
+    logger = MetricLogger(run_dir, resume_step=first if checkpoint is not None else None)
+
+    def save(iteration: int) -> None:
+        state = {"learner": learner.state_dict(), "replay": replay.state_dict(), "noise_rng": noise.generator.get_state(),
+                 "env_sampler": base_env.sampler_state(), "torch_rng": torch.get_rng_state(), "iteration": iteration,
+                 "elapsed_s": elapsed_before + time.perf_counter() - start, "history": history,
+                 "actor": actor.state_dict()}  # fmt: skip
+        save_checkpoint(run_dir / "checkpoints", f"iteration_{iteration:06d}", state)
+
+    bar = tqdm(range(first, cfg.train.iterations), initial=first, total=cfg.train.iterations, desc="facmac",
+               dynamic_ncols=True)  # fmt: skip
+    for iteration in bar:
+        collect_start = time.perf_counter()
+        batch = transitions(env, explore, steps)
+        replay.extend(batch)
+        metrics = {"train/reward": float(batch.get(("next", "reward")).mean()),
+                   "time/collect_s": time.perf_counter() - collect_start}  # fmt: skip
+        if iteration >= cfg.train.warmup_iterations:
+            update_start = time.perf_counter()
+            for _ in range(cfg.train.updates_per_iteration):
+                sample = replay.sample(cfg.replay.batch_size)
+                losses = learner.update(add_agent_targets(sample) if algo.loss == "iddpg" else sample)
+                replay.anneal()
+            metrics.update({f"loss/{k}": v for k, v in losses.items()})
+            metrics["time/update_s"] = time.perf_counter() - update_start
+        done = iteration + 1
+        if done % cfg.train.eval_every == 0 or done == cfg.train.iterations:
+            report = evaluation.evaluate(actor)
+            savings, fraction = report.savings()["total"], report.fraction_of_optimum()
+            history.append({"iteration": done, "savings_gbp_per_home_month": savings, "fraction_of_optimum": fraction})
+            metrics.update({"eval/savings_gbp_per_home_month": savings, "eval/fraction_of_optimum": fraction or 0.0})
+            bar.set_postfix(savings=f"{savings:.2f}", optimum=f"{100 * (fraction or 0):.0f}%")
+        logger.log(done, metrics)
+        if done % cfg.train.checkpoint_every == 0 or done == cfg.train.iterations:
+            save(done)
+        if cfg.train.stop_after_iterations is not None and done >= cfg.train.stop_after_iterations:
+            log.info("stopping after %d iterations (train.stop_after_iterations)", done)
+            return {"stopped_at": done}
+    logger.close()
+
+    wall_clock = elapsed_before + time.perf_counter() - start
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        report = evaluation.evaluate(actor, name=algo.loss)
+    print(report.table())
+    obs = base_env.observations
+    spec = ActorSpec(mode=cfg.mode, n_steps=params.n_steps, n_channels=obs.n_forecast, horizon=obs.horizon,
+                     n_local=obs.n_local, kind=model.actor, conv_channels=model.conv_channels, hidden=model.actor_hidden,
+                     forecast=obs.channels, local=obs.local_names)  # fmt: skip
+    save_actor(run_dir / "actor.pt", actor, spec)
+    results = {"config": OmegaConf.to_container(cfg, resolve=True), "report": report.to_dict(),
+               "train_wall_clock_s": wall_clock, "history": history, "run_dir": str(run_dir)}  # fmt: skip
+    atomic_write_json(run_dir / cfg.results_file, results)
+    return results
+
+
+@hydra.main(config_path="../configs", config_name="facmac", version_base=None)
+def main(cfg: DictConfig) -> dict:
+    if cfg.resume:
+        run_dir = Path(cfg.resume)
+        if run_dir.is_file():
+            run_dir = run_dir.parent.parent
+        saved = run_dir / "config.yaml"
+        if not saved.exists():
+            raise FileNotFoundError(f"resume = {cfg.resume!r}: no config.yaml in {run_dir}")
+        # The run continues with its own saved settings (an early stop for tests does not carry over).
+        cfg = OmegaConf.merge(OmegaConf.load(saved), {"resume": str(run_dir), "train": {"stop_after_iterations": None}})
+    else:
+        run_dir = Path(HydraConfig.get().runtime.output_dir)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(run_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True).encode())
+    return train(cfg, run_dir)
+
+
+if __name__ == "__main__":
+    main()
