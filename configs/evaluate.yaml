@@ -8,7 +8,7 @@ n_homes: 10
 seed: 0
 device: cpu
 dtype: float32
-optimum: false        # also solve the omniscient optimum (cvxpy + Clarabel) and report the fraction of it
+optimum: true         # also solve the omniscient optimum (cvxpy + Clarabel) and report the fraction of it
 results_file: results.json
 
 hydra:

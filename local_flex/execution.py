@@ -50,8 +50,9 @@ class ActorSpec:
         return (self.n_steps, 3) if self.mode == "day_ahead" else (3,)
 
     def observation(self) -> ObservationConfig:
-        return ObservationConfig(forecast=self.forecast, local=self.local,
-                                 horizon_steps=None if self.mode == "day_ahead" else self.horizon)  # fmt: skip
+        return ObservationConfig(
+            forecast=self.forecast, local=self.local, horizon_steps=None if self.mode == "day_ahead" else self.horizon
+        )
 
 
 def single_home_action_spec(spec: ActorSpec) -> Bounded:
@@ -62,14 +63,24 @@ def single_home_action_spec(spec: ActorSpec) -> Bounded:
 
 
 def build_actor_from_spec(spec: ActorSpec) -> TensorDictSequential:
-    return make_actor(single_home_action_spec(spec), spec.n_channels, spec.horizon, spec.n_local, kind=spec.kind,
-                      conv_channels=spec.conv_channels, hidden=spec.hidden)  # fmt: skip
+    return make_actor(
+        single_home_action_spec(spec),
+        spec.n_channels,
+        spec.horizon,
+        spec.n_local,
+        kind=spec.kind,
+        conv_channels=spec.conv_channels,
+        hidden=spec.hidden,
+    )
 
 
 def save_actor(path: str | os.PathLike, actor: TensorDictSequential, spec: ActorSpec) -> Path:
     """Write the actor's weights and spec atomically (plain tensors and numbers only)."""
-    blob = {"format": FORMAT_VERSION, "spec": dataclasses.asdict(spec),
-            "state_dict": {k: v.detach().cpu() for k, v in actor.state_dict().items()}}  # fmt: skip
+    blob = {
+        "format": FORMAT_VERSION,
+        "spec": dataclasses.asdict(spec),
+        "state_dict": {k: v.detach().cpu() for k, v in actor.state_dict().items()},
+    }
     buffer = io.BytesIO()
     torch.save(blob, buffer)
     return atomic_write_bytes(path, buffer.getvalue())
@@ -113,8 +124,13 @@ class HomeController:
                 f"actor's [.., {s.n_channels}, {s.horizon}] / [.., {s.n_local}]"
             )
         batch = forecast.shape[:-2]
-        td = TensorDict({OBS_FORECAST: forecast.reshape(-1, 1, s.n_channels, s.horizon).float(),
-                         OBS_LOCAL: local.reshape(-1, 1, s.n_local).float()}, batch_size=[forecast[..., 0, 0].numel(), 1])  # fmt: skip
+        td = TensorDict(
+            {
+                OBS_FORECAST: forecast.reshape(-1, 1, s.n_channels, s.horizon).float(),
+                OBS_LOCAL: local.reshape(-1, 1, s.n_local).float(),
+            },
+            batch_size=[forecast[..., 0, 0].numel(), 1],
+        )
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             action = self.actor(td).get(ACTION)
         return action.reshape(*batch, *s.action_shape)

@@ -51,8 +51,17 @@ log = logging.getLogger(__name__)
 
 def make_env(days, params, cfg, observation, reward_baseline, batch_size, sampling):
     """The base FlexEnv and the env to collect from (with the savings reward when a baseline is given)."""
-    base = FlexEnv(days, params, mode=cfg.mode, batch_size=batch_size, day_sampling=sampling,
-                   observation=observation, log_info=False, device=cfg.device, seed=cfg.seed)  # fmt: skip
+    base = FlexEnv(
+        days,
+        params,
+        mode=cfg.mode,
+        batch_size=batch_size,
+        day_sampling=sampling,
+        observation=observation,
+        log_info=False,
+        device=cfg.device,
+        seed=cfg.seed,
+    )
     if reward_baseline is None:
         return base, base
     return base, TransformedEnv(base, SavingsReward(reward_baseline.to(cfg.device), scale=1.0 / params.n_homes))
@@ -73,8 +82,11 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     base_env, env = make_env(train_days, params, cfg, observation, baseline, cfg.collect.days_per_iteration, "random")
     actor = build_actor(base_env, model)
     learner = build_learner(base_env, actor, model, algo, optim)
-    noise = GaussianExploration(env.full_action_spec_unbatched["agents", "action"], cfg.collect.exploration_sigma,
-                                torch.Generator().manual_seed(cfg.seed + 1))  # fmt: skip
+    noise = GaussianExploration(
+        env.full_action_spec_unbatched["agents", "action"],
+        cfg.collect.exploration_sigma,
+        torch.Generator().manual_seed(cfg.seed + 1),
+    )
     explore = TensorDictSequential(actor, noise)
 
     # Demonstrations: the optimum of the first demo_days training days, replayed through the same env.
@@ -87,10 +99,15 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             demo_days, params, cfg, observation, demo_baseline, demo_days.batch_size[0], "sequential"
         )
         demos = transitions(demo_env, PlanPolicy(plans.to(cfg.device), cfg.mode), steps)
-    replay = DemoMixReplay(cfg.replay.capacity, demos, cfg.replay.demo_fraction, cfg.replay.demo_anneal_updates,
-                           seed=cfg.seed + 2, device=cfg.device)  # fmt: skip
-    evaluation = EvaluationContext.build(eval_days, params, cfg.mode, observation, with_optimum=True,
-                                         device=cfg.device)  # fmt: skip
+    replay = DemoMixReplay(
+        cfg.replay.capacity,
+        demos,
+        cfg.replay.demo_fraction,
+        cfg.replay.demo_anneal_updates,
+        seed=cfg.seed + 2,
+        device=cfg.device,
+    )
+    evaluation = EvaluationContext.build(eval_days, params, cfg.mode, observation, with_optimum=True, device=cfg.device)
 
     first, elapsed_before, history = 0, 0.0, []
     checkpoint = latest_checkpoint(run_dir / "checkpoints") if cfg.resume else None
@@ -106,20 +123,30 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     logger = MetricLogger(run_dir, resume_step=first if checkpoint is not None else None)
 
     def save(iteration: int) -> None:
-        state = {"learner": learner.state_dict(), "replay": replay.state_dict(), "noise_rng": noise.generator.get_state(),
-                 "env_sampler": base_env.sampler_state(), "torch_rng": torch.get_rng_state(), "iteration": iteration,
-                 "elapsed_s": elapsed_before + time.perf_counter() - start, "history": history,
-                 "actor": actor.state_dict()}  # fmt: skip
+        state = {
+            "learner": learner.state_dict(),
+            "replay": replay.state_dict(),
+            "noise_rng": noise.generator.get_state(),
+            "env_sampler": base_env.sampler_state(),
+            "torch_rng": torch.get_rng_state(),
+            "iteration": iteration,
+            "elapsed_s": elapsed_before + time.perf_counter() - start,
+            "history": history,
+            "actor": actor.state_dict(),
+        }
         save_checkpoint(run_dir / "checkpoints", f"iteration_{iteration:06d}", state)
 
-    bar = tqdm(range(first, cfg.train.iterations), initial=first, total=cfg.train.iterations, desc="facmac",
-               dynamic_ncols=True)  # fmt: skip
+    bar = tqdm(
+        range(first, cfg.train.iterations), initial=first, total=cfg.train.iterations, desc="facmac", dynamic_ncols=True
+    )
     for iteration in bar:
         collect_start = time.perf_counter()
         batch = transitions(env, explore, steps)
         replay.extend(batch)
-        metrics = {"train/reward": float(batch.get(("next", "reward")).mean()),
-                   "time/collect_s": time.perf_counter() - collect_start}  # fmt: skip
+        metrics = {
+            "train/reward": float(batch.get(("next", "reward")).mean()),
+            "time/collect_s": time.perf_counter() - collect_start,
+        }
         if iteration >= cfg.train.warmup_iterations:
             update_start = time.perf_counter()
             for _ in range(cfg.train.updates_per_iteration):
@@ -148,12 +175,26 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         report = evaluation.evaluate(actor, name=algo.loss)
     print(report.table())
     obs = base_env.observations
-    spec = ActorSpec(mode=cfg.mode, n_steps=params.n_steps, n_channels=obs.n_forecast, horizon=obs.horizon,
-                     n_local=obs.n_local, kind=model.actor, conv_channels=model.conv_channels, hidden=model.actor_hidden,
-                     forecast=obs.channels, local=obs.local_names)  # fmt: skip
+    spec = ActorSpec(
+        mode=cfg.mode,
+        n_steps=params.n_steps,
+        n_channels=obs.n_forecast,
+        horizon=obs.horizon,
+        n_local=obs.n_local,
+        kind=model.actor,
+        conv_channels=model.conv_channels,
+        hidden=model.actor_hidden,
+        forecast=obs.channels,
+        local=obs.local_names,
+    )
     save_actor(run_dir / "actor.pt", actor, spec)
-    results = {"config": OmegaConf.to_container(cfg, resolve=True), "report": report.to_dict(),
-               "train_wall_clock_s": wall_clock, "history": history, "run_dir": str(run_dir)}  # fmt: skip
+    results = {
+        "config": OmegaConf.to_container(cfg, resolve=True),
+        "report": report.to_dict(),
+        "train_wall_clock_s": wall_clock,
+        "history": history,
+        "run_dir": str(run_dir),
+    }
     atomic_write_json(run_dir / cfg.results_file, results)
     return results
 

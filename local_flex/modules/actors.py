@@ -94,15 +94,23 @@ def make_actor(
         conv_channels: convolution output channels.
         hidden: dense hidden widths.
     """
-    net = LocalActorNet(n_channels, horizon, n_local, tuple(action_spec_unbatched.shape[1:]), kind=kind,
-                        conv_channels=conv_channels, hidden=hidden)  # fmt: skip
+    net = LocalActorNet(
+        n_channels,
+        horizon,
+        n_local,
+        tuple(action_spec_unbatched.shape[1:]),
+        kind=kind,
+        conv_channels=conv_channels,
+        hidden=hidden,
+    )
     # Every home has the same box: a one-home spec broadcasts over any number of homes, so the actor (weights and
     # buffers) does not depend on the fleet size.
     low, high = action_spec_unbatched.space.low, action_spec_unbatched.space.high
     if not (bool((low == low[:1]).all()) and bool((high == high[:1]).all())):
         raise ValueError("the shared actor needs the same action box for every home")
-    one_home = Bounded(low=low[:1].clone(), high=high[:1].clone(), shape=(1, *low.shape[1:]), dtype=low.dtype,
-                       device=low.device)  # fmt: skip
+    one_home = Bounded(
+        low=low[:1].clone(), high=high[:1].clone(), shape=(1, *low.shape[1:]), dtype=low.dtype, device=low.device
+    )
     return TensorDictSequential(
         TensorDictModule(net, in_keys=[OBS_FORECAST, OBS_LOCAL], out_keys=[ACTOR_PARAM]),
         TanhModule(in_keys=[ACTOR_PARAM], out_keys=[ACTION], spec=one_home),

@@ -34,8 +34,9 @@ def make_agent_critic(
     Uses :class:`torchrl.modules.MultiAgentMLP` (``centralised=False, share_params=True``): its size does not
     depend on the number of homes.
     """
-    concat = TensorDictModule(_ConcatObservationAction(), in_keys=[OBS_FORECAST, OBS_LOCAL, ACTION],
-                              out_keys=[CRITIC_INPUT])  # fmt: skip
+    concat = TensorDictModule(
+        _ConcatObservationAction(), in_keys=[OBS_FORECAST, OBS_LOCAL, ACTION], out_keys=[CRITIC_INPUT]
+    )
     mlp = MultiAgentMLP(
         n_agent_inputs=input_size,
         n_agent_outputs=1,
@@ -58,6 +59,7 @@ def make_central_critic(
 ) -> TensorDictSequential:
     """MADDPG's centralised critic ``Q(s, a_1, ..., a_n)`` -> ``"state_action_value"`` (one value per sample)."""
     joint = TensorDictModule(_JointInput(), in_keys=["state", ACTION], out_keys=["critic_input"])
-    mlp = MLP(in_features=state_size + joint_action_size, out_features=1, num_cells=list(hidden),
-              activation_class=activation)  # fmt: skip
+    mlp = MLP(
+        in_features=state_size + joint_action_size, out_features=1, num_cells=list(hidden), activation_class=activation
+    )
     return TensorDictSequential(joint, TensorDictModule(mlp, in_keys=["critic_input"], out_keys=[JOINT_VALUE]))

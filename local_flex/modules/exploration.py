@@ -24,8 +24,9 @@ class GaussianExploration(TensorDictModuleBase):
         action_key: where the action is.
     """
 
-    def __init__(self, spec: TensorSpec, sigma: float = 0.1, generator: torch.Generator | None = None,
-                 action_key=ACTION):  # fmt: skip
+    def __init__(
+        self, spec: TensorSpec, sigma: float = 0.1, generator: torch.Generator | None = None, action_key=ACTION
+    ):
         super().__init__()
         if sigma < 0:
             raise ValueError(f"exploration sigma = {sigma!r}: must be >= 0")

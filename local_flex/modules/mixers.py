@@ -28,8 +28,11 @@ class HyperQMixer(Mixer):
         self.embed_dim, self.state_dim = embed_dim, state_size
 
         def hyper(out: int) -> nn.Sequential:
-            return nn.Sequential(nn.Linear(state_size, hyper_hidden, device=device), nn.ReLU(),
-                                 nn.Linear(hyper_hidden, out, device=device))  # fmt: skip
+            return nn.Sequential(
+                nn.Linear(state_size, hyper_hidden, device=device),
+                nn.ReLU(),
+                nn.Linear(hyper_hidden, out, device=device),
+            )
 
         self.hyper_w_1 = hyper(embed_dim * n_agents)
         self.hyper_w_final = hyper(embed_dim)
@@ -47,8 +50,9 @@ class HyperQMixer(Mixer):
         return (torch.bmm(hidden, w_final) + self.V(state).view(-1, 1, 1)).view(*batch, 1)
 
 
-def make_mixer(kind: str, state_size: int, n_agents: int, *, embed_dim: int = 64, hyper_hidden: int = 64,
-               device=None) -> TensorDictModule:  # fmt: skip
+def make_mixer(
+    kind: str, state_size: int, n_agents: int, *, embed_dim: int = 64, hyper_hidden: int = 64, device=None
+) -> TensorDictModule:
     """``("agents", "state_action_value")`` and ``"state"`` -> ``"state_action_value"`` (Q_tot)."""
     if kind == "qmix":
         mixer = QMixer(state_shape=(state_size,), mixing_embed_dim=embed_dim, n_agents=n_agents, device=device)

@@ -171,10 +171,21 @@ class FACMACLoss(DDPGLoss):
         loss_supervised, demo_share = self._supervised_term(tensordict, td_actor, q_actor)
         metadata["q_actor"] = q_actor.detach().mean()
         out = TensorDict(
-            {"loss_value": loss_value, "loss_actor": loss_actor, "loss_supervised": loss_supervised,
-             "supervised_share": demo_share, **metadata},
+            {
+                "loss_value": loss_value,
+                "loss_actor": loss_actor,
+                "loss_supervised": loss_supervised,
+                "supervised_share": demo_share,
+                **metadata,
+            },
             batch_size=[],
-        )  # fmt: skip
-        self._clear_weakrefs(tensordict, out, "value_network_params", "target_value_network_params",
-                             "target_actor_network_params", "actor_network_params")  # fmt: skip
+        )
+        self._clear_weakrefs(
+            tensordict,
+            out,
+            "value_network_params",
+            "target_value_network_params",
+            "target_actor_network_params",
+            "actor_network_params",
+        )
         return out

@@ -58,9 +58,18 @@ def _conductances(b: Mapping[str, float]) -> dict[str, float]:
     h2 = h1 + h_twd
     h3 = 1.0 / (1.0 / h2 + 1.0 / h_ms)
     return {
-        "h_ve": h_ve, "h_twd": h_twd, "h_op": h_op, "h_ms": h_ms, "h_is": h_is, "h_em": h_em,
-        "h1": h1, "h2": h2, "h3": h3, "a_m": a_m, "a_tot": a_tot,
-    }  # fmt: skip
+        "h_ve": h_ve,
+        "h_twd": h_twd,
+        "h_op": h_op,
+        "h_ms": h_ms,
+        "h_is": h_is,
+        "h_em": h_em,
+        "h1": h1,
+        "h2": h2,
+        "h3": h3,
+        "a_m": a_m,
+        "a_tot": a_tot,
+    }
 
 
 def iso_5r1c_step(
@@ -97,9 +106,7 @@ def iso_5r1c_step(
     t_mass_next = (t_mass * (c - half_loss) + phi_mtot) / (c + half_loss)
     # Surface and air temperatures from the mean mass temperature of the step.
     t_mass_avg = 0.5 * (t_mass + t_mass_next)
-    t_surface = (h_ms * t_mass_avg + phi_st + h_twd * t_out + h1 * (t_out + phi_ia / h_ve)) / (
-        h_ms + h_twd + h1
-    )
+    t_surface = (h_ms * t_mass_avg + phi_st + h_twd * t_out + h1 * (t_out + phi_ia / h_ve)) / (h_ms + h_twd + h1)
     t_air = (h_is * t_surface + h_ve * t_out + phi_ia) / (h_is + h_ve)
     return t_mass_next, t_air
 
@@ -133,10 +140,7 @@ def _comfort_bounds(
     t_lower = [r + lower_offset for r in t_req]
     # T_UB[t]: the highest T_req + offset over t, ..., min(t + n_pre, T - 1) (pre-heating raises the bound).
     n_pre = params.preheat_window_steps
-    t_upper = [
-        max(t_req[k] + upper_offset for k in range(t, min(t + n_pre, n_steps - 1) + 1))
-        for t in range(n_steps)
-    ]
+    t_upper = [max(t_req[k] + upper_offset for k in range(t, min(t + n_pre, n_steps - 1) + 1)) for t in range(n_steps)]
     return t_req, t_lower, t_upper
 
 
@@ -268,30 +272,53 @@ def _one_sided_inverse(value: float, lo: float, hi: float) -> float:
 
 # ================================================================================================ the day
 _HOME_OUTPUTS = (
-    "e_ev_kwh", "delta_min_kwh", "delta_max_kwh", "delta_kwh", "b_in_kwh", "b_out_kwh",
-    "t_mass_degc", "t_air_degc", "heat_min_kwh", "heat_max_kwh", "heat_kwh", "heat_conflict",
-    "flex_min_kwh", "flex_max_kwh", "flex_served_kwh", "consumption_kwh", "p_net_kwh",
-    "distribution_gbp", "storage_gbp",
-)  # fmt: skip
+    "e_ev_kwh",
+    "delta_min_kwh",
+    "delta_max_kwh",
+    "delta_kwh",
+    "b_in_kwh",
+    "b_out_kwh",
+    "t_mass_degc",
+    "t_air_degc",
+    "heat_min_kwh",
+    "heat_max_kwh",
+    "heat_kwh",
+    "heat_conflict",
+    "flex_min_kwh",
+    "flex_max_kwh",
+    "flex_served_kwh",
+    "consumption_kwh",
+    "p_net_kwh",
+    "distribution_gbp",
+    "storage_gbp",
+)
 _STEP_OUTPUTS = (
-    "grid_import_kwh", "grid_gbp", "bill_gbp", "emissions_gbp", "distribution_gbp", "storage_gbp", "reward",
-)  # fmt: skip
+    "grid_import_kwh",
+    "grid_gbp",
+    "bill_gbp",
+    "emissions_gbp",
+    "distribution_gbp",
+    "storage_gbp",
+    "reward",
+)
 
 
 class _Home:
     """What the contract precomputes for one home and one day, and the home's state during the day."""
 
-    def __init__(
-        self, params: SystemParams, fields: Mapping[str, list], i: int, day: Mapping[str, Any]
-    ) -> None:
+    def __init__(self, params: SystemParams, fields: Mapping[str, list], i: int, day: Mapping[str, Any]) -> None:
         dt_h, n_steps = params.dt_h, params.n_steps
         home = day["homes"][i]
         self.demand = [float(x) for x in home["demand_kwh"]]
         self.pv = [float(x) for x in home["pv_kwh"]]
         self.plugged = [bool(x) for x in home["ev_plugged"]]
         self.drive = [float(x) for x in home["ev_driving_kwh"]]
-        for name, series in (("demand_kwh", self.demand), ("pv_kwh", self.pv), ("ev_plugged", self.plugged),
-                             ("ev_driving_kwh", self.drive)):  # fmt: skip
+        for name, series in (
+            ("demand_kwh", self.demand),
+            ("pv_kwh", self.pv),
+            ("ev_plugged", self.plugged),
+            ("ev_driving_kwh", self.drive),
+        ):
             if len(series) != n_steps:
                 raise ValueError(f"home {i}: {name} has {len(series)} steps, expected T = {n_steps}")
 
@@ -303,9 +330,7 @@ class _Home:
         self.dmax = fields["p_discharge_max_kw"][i] * dt_h
         self.eta_ch = fields["eta_charge"][i]
         self.eta_dis = fields["eta_discharge"][i]
-        reason = ev_infeasibility(
-            self.plugged, self.drive, self.cap, self.e0, self.floor, self.cmax, self.dmax
-        )
+        reason = ev_infeasibility(self.plugged, self.drive, self.cap, self.e0, self.floor, self.cmax, self.dmax)
         if reason is not None:
             raise ValueError(f"home {i}: infeasible EV day: {reason}")
         self.end_min, self.end_max, _, _ = ev_bounds(
@@ -371,12 +396,28 @@ class _Home:
 
 
 _BUILDING_FIELDS = (
-    "floor_area_m2", "storey_height_m", "wall_area_m2", "window_area_m2", "door_area_m2", "u_wall_w_per_m2k",
-    "u_window_w_per_m2k", "window_extra_resistance_m2k_per_w", "u_roof_w_per_m2k", "u_ground_w_per_m2k",
-    "ground_loss_share_pu", "mass_area_factor", "c_mass_j_per_m2k", "total_area_factor", "h_is_w_per_m2k",
-    "h_ms_w_per_m2k", "air_changes_per_h", "air_heat_capacity_wh_per_m3k", "internal_gains_w_per_m2",
-    "internal_gains_air_share_pu", "cop",
-)  # fmt: skip
+    "floor_area_m2",
+    "storey_height_m",
+    "wall_area_m2",
+    "window_area_m2",
+    "door_area_m2",
+    "u_wall_w_per_m2k",
+    "u_window_w_per_m2k",
+    "window_extra_resistance_m2k_per_w",
+    "u_roof_w_per_m2k",
+    "u_ground_w_per_m2k",
+    "ground_loss_share_pu",
+    "mass_area_factor",
+    "c_mass_j_per_m2k",
+    "total_area_factor",
+    "h_is_w_per_m2k",
+    "h_ms_w_per_m2k",
+    "air_changes_per_h",
+    "air_heat_capacity_wh_per_m3k",
+    "internal_gains_w_per_m2",
+    "internal_gains_air_share_pu",
+    "cop",
+)
 
 
 def simulate_day(params: SystemParams, day: Mapping[str, Any], actions: Any) -> dict[str, Any]:
@@ -516,13 +557,26 @@ def simulate_day(params: SystemParams, day: Mapping[str, Any], actions: Any) -> 
             step_actions.append((a_bat, a_heat, a_flex))
 
             rec = {
-                "e_ev_kwh": e, "delta_min_kwh": delta_min, "delta_max_kwh": delta_max, "delta_kwh": delta,
-                "b_in_kwh": b_in, "b_out_kwh": b_out, "t_mass_degc": t_mass, "t_air_degc": t_air,
-                "heat_min_kwh": heat_min, "heat_max_kwh": heat_max, "heat_kwh": heat,
-                "heat_conflict": conflict, "flex_min_kwh": flex_min, "flex_max_kwh": flex_max,
-                "flex_served_kwh": served, "consumption_kwh": consumption, "p_net_kwh": p,
-                "distribution_gbp": home_distribution, "storage_gbp": home_storage,
-            }  # fmt: skip
+                "e_ev_kwh": e,
+                "delta_min_kwh": delta_min,
+                "delta_max_kwh": delta_max,
+                "delta_kwh": delta,
+                "b_in_kwh": b_in,
+                "b_out_kwh": b_out,
+                "t_mass_degc": t_mass,
+                "t_air_degc": t_air,
+                "heat_min_kwh": heat_min,
+                "heat_max_kwh": heat_max,
+                "heat_kwh": heat,
+                "heat_conflict": conflict,
+                "flex_min_kwh": flex_min,
+                "flex_max_kwh": flex_max,
+                "flex_served_kwh": served,
+                "consumption_kwh": consumption,
+                "p_net_kwh": p,
+                "distribution_gbp": home_distribution,
+                "storage_gbp": home_storage,
+            }
             for key in _HOME_OUTPUTS:
                 out[key][i].append(rec[key])
 
@@ -538,10 +592,14 @@ def simulate_day(params: SystemParams, day: Mapping[str, Any], actions: Any) -> 
         distribution = grid.c_distribution_gbp_per_kwh * exports
         storage = grid.c_storage_gbp_per_kwh * throughput
         for key, value in (
-            ("grid_import_kwh", g), ("grid_gbp", grid_cost), ("bill_gbp", bill), ("emissions_gbp", emissions),
-            ("distribution_gbp", distribution), ("storage_gbp", storage),
+            ("grid_import_kwh", g),
+            ("grid_gbp", grid_cost),
+            ("bill_gbp", bill),
+            ("emissions_gbp", emissions),
+            ("distribution_gbp", distribution),
+            ("storage_gbp", storage),
             ("reward", -(grid_cost + distribution + storage)),
-        ):  # fmt: skip
+        ):
             system[key].append(value)
         used_actions.append(step_actions)
 

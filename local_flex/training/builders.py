@@ -153,12 +153,20 @@ def build_actor(env: FlexEnv, model: ModelConfig) -> TensorDictSequential:
     """The shared actor for ``env``'s observation and action specs."""
     obs = env.observations
     spec = env.full_action_spec_unbatched["agents", "action"]
-    return make_actor(spec, obs.n_forecast, obs.horizon, obs.n_local, kind=model.actor,
-                      conv_channels=model.conv_channels, hidden=model.actor_hidden).to(env.device)  # fmt: skip
+    return make_actor(
+        spec,
+        obs.n_forecast,
+        obs.horizon,
+        obs.n_local,
+        kind=model.actor,
+        conv_channels=model.conv_channels,
+        hidden=model.actor_hidden,
+    ).to(env.device)
 
 
-def build_learner(env: FlexEnv, actor: TensorDictSequential, model: ModelConfig, algo: AlgoConfig,
-                  optim: OptimConfig) -> Learner:  # fmt: skip
+def build_learner(
+    env: FlexEnv, actor: TensorDictSequential, model: ModelConfig, algo: AlgoConfig, optim: OptimConfig
+) -> Learner:
     """Critic (and mixer) for ``algo.loss``, the loss, soft target updates and the two Adam optimisers."""
     obs = env.observations
     n = env.n_homes
@@ -169,19 +177,33 @@ def build_learner(env: FlexEnv, actor: TensorDictSequential, model: ModelConfig,
     else:
         value = make_agent_critic(n, agent_inputs, hidden=model.critic_hidden)
         if algo.loss == "facmac":
-            value = TensorDictSequential(value, make_mixer(model.mixer, obs.state_size, n, embed_dim=model.mixer_embed_dim,
-                                                           hyper_hidden=model.hyper_hidden))  # fmt: skip
+            value = TensorDictSequential(
+                value,
+                make_mixer(
+                    model.mixer, obs.state_size, n, embed_dim=model.mixer_embed_dim, hyper_hidden=model.hyper_hidden
+                ),
+            )
     value = value.to(env.device)
     if algo.loss == "facmac":
-        loss: LossModule = FACMACLoss(actor, value, hysteresis_beta=algo.hysteresis_beta, action_l2=algo.action_l2,
-                                      supervised_coef=algo.supervised_coef, q_filter=algo.q_filter,
-                                      loss_function=algo.loss_function)  # fmt: skip
+        loss: LossModule = FACMACLoss(
+            actor,
+            value,
+            hysteresis_beta=algo.hysteresis_beta,
+            action_l2=algo.action_l2,
+            supervised_coef=algo.supervised_coef,
+            q_filter=algo.q_filter,
+            loss_function=algo.loss_function,
+        )
     else:
         loss = DDPGLoss(actor, value, loss_function=algo.loss_function, delay_actor=True, delay_value=True)
         if algo.loss == "iddpg":
             # Independent critics: every home's Q_i regresses the shared reward.
-            loss.set_keys(state_action_value=("agents", "state_action_value"), reward=("agents", "reward"),
-                          done=("agents", "done"), terminated=("agents", "terminated"))  # fmt: skip
+            loss.set_keys(
+                state_action_value=("agents", "state_action_value"),
+                reward=("agents", "reward"),
+                done=("agents", "done"),
+                terminated=("agents", "terminated"),
+            )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=algo.gamma)
     actor_params = list(loss.actor_network_params.flatten_keys().values())
     value_params = list(loss.value_network_params.flatten_keys().values())

@@ -44,8 +44,13 @@ def observation_config(config: Mapping[str, Any]) -> ObservationConfig:
 def baseline_rewards(scenario: TensorDictBase, params: SystemParams, mode: str, device="cpu") -> torch.Tensor:
     """Reward of the comfort-matched baseline on every day of ``scenario``: ``[days]`` (day-ahead, the day's
     total) or ``[days, T]`` (hourly, per step). Minus its cost, in GBP for the whole system."""
-    days = run_policy(scenario, params, BaselinePolicy(params, "comfort_matched").to(device), device=device,
-                      trajectory=mode == "hourly")  # fmt: skip
+    days = run_policy(
+        scenario,
+        params,
+        BaselinePolicy(params, "comfort_matched").to(device),
+        device=device,
+        trajectory=mode == "hourly",
+    )
     if mode == "day_ahead":
         return -days.get("total_gbp")
     traj = days.get("trajectory")
@@ -93,16 +98,25 @@ class EvaluationContext:
     device: Any = "cpu"
 
     @classmethod
-    def build(cls, days, params, mode, observation, *, with_optimum: bool, cache_dir: str | Path | None = None,
-              device="cpu") -> EvaluationContext:  # fmt: skip
+    def build(
+        cls, days, params, mode, observation, *, with_optimum: bool, cache_dir: str | Path | None = None, device="cpu"
+    ) -> EvaluationContext:
         baselines = baseline_summaries(days, params, device=device)
         optimum = optimum_summary(days, params) if with_optimum else None
         return cls(days, params, mode, observation, baselines, optimum, device)
 
     def evaluate(self, policy, name: str = "method") -> EvaluationReport:
-        return evaluate_policy(policy, self.days, self.params, mode=self.mode, observation=self.observation,
-                               optimum=self.optimum, baselines=self.baselines, name=name,
-                               device=self.device)  # fmt: skip
+        return evaluate_policy(
+            policy,
+            self.days,
+            self.params,
+            mode=self.mode,
+            observation=self.observation,
+            optimum=self.optimum,
+            baselines=self.baselines,
+            name=name,
+            device=self.device,
+        )
 
 
 def demonstration_plans(days: TensorDictBase, params: SystemParams, *, cache_dir: str | Path, n_workers: int = 1):

@@ -112,13 +112,15 @@ def test_evaluate_policy_against_baselines_in_both_modes():
     params = heterogeneous_params(4)
     scenario = random_scenario(params, 4, seed=2)
     reports = [
-        evaluate_policy(ConstantPolicy((0.0, 0.0, 0.5), mode), scenario, params, mode=mode, dtype=F64)
+        evaluate_policy(ConstantPolicy((0.0, 0.0, 0.5), mode), scenario, params, mode=mode, dtype=F64,
+                        optimum=None if mode == "day_ahead" else "solve")
         for mode in ("hourly", "day_ahead")
     ]
     assert reports[0].savings()["total"] == pytest.approx(reports[1].savings()["total"])
     d = reports[0].to_dict()
     assert d["n_homes"] == 4 and d["n_days"] == 4
-    assert "fraction_of_optimum" not in d
+    assert 0 < d["fraction_of_optimum"] < 1  # every report includes the optimum by default
+    assert "fraction_of_optimum" not in reports[1].to_dict()
     # run_policy splits days into chunks without changing the result
     a = run_policy(scenario, params, BaselinePolicy(params), dtype=F64)
     b = run_policy(scenario, params, BaselinePolicy(params), dtype=F64, max_batch_days=3)

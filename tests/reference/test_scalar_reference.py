@@ -123,9 +123,7 @@ def test_kappa_is_the_iso_step():
         for _ in range(20):
             x = [1.0, rng.uniform(5, 25), rng.uniform(-5, 12), rng.uniform(0, 500), rng.uniform(0, 4000)]
             t_mass_next, t_air = iso_5r1c_step(DEFAULT_BUILDING, dt_h, *x[1:])
-            assert t_mass_next == pytest.approx(
-                sum(k * v for k, v in zip(kappa_mass, x, strict=True)), abs=1e-9
-            )
+            assert t_mass_next == pytest.approx(sum(k * v for k, v in zip(kappa_mass, x, strict=True)), abs=1e-9)
             assert t_air == pytest.approx(sum(k * v for k, v in zip(kappa_air, x, strict=True)), abs=1e-9)
 
 
@@ -173,9 +171,7 @@ def test_comfort_bounds_and_preheating_window():
     assert t_req == [20.0 if t in high else 16.0 for t in range(T)]
     assert t_lower == [r - 2.0 for r in t_req]
     # T_UB[t] is 22 when a high step lies in t..t+5, else 18.
-    expected_upper = [
-        22.0 if any(k in high for k in range(t, min(t + 5, T - 1) + 1)) else 18.0 for t in range(T)
-    ]
+    expected_upper = [22.0 if any(k in high for k in range(t, min(t + 5, T - 1) + 1)) else 18.0 for t in range(T)]
     assert t_upper == expected_upper
     assert t_upper[1] == 18.0 and t_upper[2] == 22.0 and t_upper[21] == 22.0 and t_upper[22] == 18.0
     assert t_upper[9] == 22.0 and t_upper[10] == t_upper[11] == 18.0 and t_upper[12] == 22.0
@@ -223,9 +219,7 @@ def test_most_heating_keeps_every_later_air_temperature_below_the_upper_bound():
     # Heating as much as allowed every step on a mild day (T_e = 13 degC): before the bound drops from 22 to
     # 18 degC (steps 10 and 22) the mass ceiling M, not the air bound, limits the heating.
     params = no_ev_params(has_heating=True, flex=FlexParams(flexible_share_pu=0.0))
-    result = simulate_day(
-        params, make_day([home(plugged=False)], t_out=13.0), constant_actions(0.0, 1.0, 0.0)
-    )
+    result = simulate_day(params, make_day([home(plugged=False)], t_out=13.0), constant_actions(0.0, 1.0, 0.0))
     _, t_lower, t_upper = _comfort_bounds(params, 20.0, 16.0, -2.0, 2.0)
     for t in range(T):
         assert t_lower[t] - 1e-9 <= result["t_air_degc"][0][t] <= t_upper[t] + 1e-9
@@ -251,9 +245,7 @@ def test_heating_conflict_the_least_heating_wins():
         comfort=ComfortParams(t_lower_offset_k=0.0, t_upper_offset_k=0.0, preheat_window_h=0.0),
         flex=FlexParams(flexible_share_pu=0.0),
     )
-    result = simulate_day(
-        params, make_day([home(plugged=False)], t_out=13.0), constant_actions(0.0, 1.0, 0.0)
-    )
+    result = simulate_day(params, make_day([home(plugged=False)], t_out=13.0), constant_actions(0.0, 1.0, 0.0))
     conflicts = [t for t in range(T) if result["heat_conflict"][0][t]]
     assert 8 in conflicts and 9 in conflicts and 21 in conflicts
     assert all(t in (7, 8, 9) or 17 <= t <= 21 for t in conflicts)
@@ -267,9 +259,7 @@ def test_heating_conflict_the_least_heating_wins():
 
 def test_home_without_heating_has_no_heating_and_no_conflict():
     params = SystemParams(ev=EVParams(e_capacity_kwh=0.0), building=BuildingParams(has_heating=False))
-    result = simulate_day(
-        params, make_day([home(plugged=False)], t_out=-10.0), constant_actions(0.0, 1.0, 0.0)
-    )
+    result = simulate_day(params, make_day([home(plugged=False)], t_out=-10.0), constant_actions(0.0, 1.0, 0.0))
     assert all(h == 0.0 for h in result["heat_kwh"][0])
     assert not any(result["heat_conflict"][0])
     assert result["t_air_degc"][0][-1] < 5.0  # the building cools towards the outdoor temperature
@@ -297,9 +287,7 @@ def test_ev_bounds_by_hand():
 def test_largest_discharge_then_forced_charges_after_the_trip():
     params = ev_only_params()
     plugged, driving = commuter_day()
-    result = simulate_day(
-        params, make_day([home(plugged=plugged, driving=driving)]), constant_actions(-1.0, 0, 0)
-    )
+    result = simulate_day(params, make_day([home(plugged=plugged, driving=driving)]), constant_actions(-1.0, 0, 0))
     e = result["e_ev_kwh"][0]
     expected = [39, 32, 25, 18, 11, 4, 3.9, 7.4, 14] + [7] * 9 + [0, 6, 12.6, 19.2, 25.8, 32.4]
     assert e == pytest.approx(expected, abs=1e-9)
@@ -345,9 +333,7 @@ def test_car_away_at_the_end_of_the_day_leaves_with_e0():
     plugged = [t < 20 for t in range(T)]
     driving = [0.0] * T
     driving[21] = 2.0
-    result = simulate_day(
-        params, make_day([home(plugged=plugged, driving=driving)]), constant_actions(-1.0, 0, 0)
-    )
+    result = simulate_day(params, make_day([home(plugged=plugged, driving=driving)]), constant_actions(-1.0, 0, 0))
     assert result["e_ev_kwh"][0][20] == pytest.approx(39.0)  # E[L + 1] = E0 with L = 19
     assert result["e_ev_end_kwh"][0] == pytest.approx(37.0)
     assert min(result["e_ev_kwh"][0][:20]) < 39.0  # it did use the battery before
@@ -389,9 +375,7 @@ def test_driving_without_an_ev_is_infeasible():
 # ------------------------------------------------------------------------------------------ flexible load
 def test_flexible_load_is_served_at_its_deadline_when_deferred():
     params = no_ev_params()
-    result = simulate_day(
-        params, make_day([home(demand=1.0, plugged=False)]), constant_actions(0.0, 0.0, 0.0)
-    )
+    result = simulate_day(params, make_day([home(demand=1.0, plugged=False)]), constant_actions(0.0, 0.0, 0.0))
     served = result["flex_served_kwh"][0]
     # 0.1 kWh arrives each step with deadline t + 5; the last step serves what arrived at 18..23.
     assert served == pytest.approx([0.0] * 5 + [0.1] * 18 + [0.6], abs=1e-12)
@@ -429,9 +413,7 @@ def test_flexible_deadlines_with_half_hour_steps():
 
 # ------------------------------------------------------------------------------------------------- costs
 def test_cost_terms_by_hand():
-    params = no_ev_params(
-        n_homes=2, flex=FlexParams(flexible_share_pu=0.0), grid=GridParams(eps_grid_per_kwh=0.01)
-    )
+    params = no_ev_params(n_homes=2, flex=FlexParams(flexible_share_pu=0.0), grid=GridParams(eps_grid_per_kwh=0.01))
     price = [0.2, -0.1, -0.005] + [0.1] * (T - 3)
     carbon = [200.0, 100.0, 200.0] + [0.0] * (T - 3)
     homes = [home(demand=1.0, plugged=False), home(demand=0.1, pv=0.5, plugged=False)]
@@ -492,8 +474,9 @@ def test_energy_balance_closes_and_constraints_hold_for_random_actions(seed):
     rng = random.Random(seed)
     params = rich_params()
     day = rich_day(rng)
-    actions = [[(rng.uniform(-1.5, 1.5), rng.uniform(-0.2, 1.2), rng.uniform(-0.2, 1.2)) for _ in range(3)]
-               for _ in range(T)]  # fmt: skip
+    actions = [
+        [(rng.uniform(-1.5, 1.5), rng.uniform(-0.2, 1.2), rng.uniform(-0.2, 1.2)) for _ in range(3)] for _ in range(T)
+    ]
     r = simulate_day(params, day, actions)
     caps, e0 = [39.0, 60.0, 0.0], [39.0, 48.0, 0.0]
     _, t_lower, t_upper = _comfort_bounds(params, 20.0, 16.0, -2.0, 2.0)
@@ -501,8 +484,13 @@ def test_energy_balance_closes_and_constraints_hold_for_random_actions(seed):
         h = day["homes"][i]
         for t in range(T):
             # Home balance.
-            p = (r["consumption_kwh"][i][t] + r["heat_kwh"][i][t] + r["b_in_kwh"][i][t] / ETA
-                 - ETA * r["b_out_kwh"][i][t] - h["pv_kwh"][t])  # fmt: skip
+            p = (
+                r["consumption_kwh"][i][t]
+                + r["heat_kwh"][i][t]
+                + r["b_in_kwh"][i][t] / ETA
+                - ETA * r["b_out_kwh"][i][t]
+                - h["pv_kwh"][t]
+            )
             assert r["p_net_kwh"][i][t] == pytest.approx(p, abs=1e-12)
             # Battery: state update, never both ways, floor while plugged, capacity.
             e_next = r["e_ev_kwh"][i][t + 1] if t + 1 < T else r["e_ev_end_kwh"][i]
@@ -514,9 +502,7 @@ def test_energy_balance_closes_and_constraints_hold_for_random_actions(seed):
                 assert r["delta_kwh"][i][t] == pytest.approx(r["b_in_kwh"][i][t] - r["b_out_kwh"][i][t])
             else:
                 assert r["delta_kwh"][i][t] == -h["ev_driving_kwh"][t]
-            assert (
-                r["delta_min_kwh"][i][t] - 1e-12 <= r["delta_kwh"][i][t] <= r["delta_max_kwh"][i][t] + 1e-12
-            )
+            assert r["delta_min_kwh"][i][t] - 1e-12 <= r["delta_kwh"][i][t] <= r["delta_max_kwh"][i][t] + 1e-12
             # Comfort (heated homes, no conflicts on these days).
             if i < 2:
                 assert not r["heat_conflict"][i][t]
@@ -528,16 +514,10 @@ def test_energy_balance_closes_and_constraints_hold_for_random_actions(seed):
         assert r["e_ev_end_kwh"][i] == pytest.approx(e0[i], abs=1e-9)
         assert sum(r["consumption_kwh"][i]) == pytest.approx(sum(h["demand_kwh"]), abs=1e-12)
     for t in range(T):
-        assert r["grid_import_kwh"][t] == pytest.approx(
-            sum(r["p_net_kwh"][i][t] for i in range(3)), abs=1e-12
-        )
-        assert r["distribution_gbp"][t] == pytest.approx(
-            sum(r["home_distribution_gbp"][i][t] for i in range(3))
-        )
+        assert r["grid_import_kwh"][t] == pytest.approx(sum(r["p_net_kwh"][i][t] for i in range(3)), abs=1e-12)
+        assert r["distribution_gbp"][t] == pytest.approx(sum(r["home_distribution_gbp"][i][t] for i in range(3)))
         assert r["storage_gbp"][t] == pytest.approx(sum(r["home_storage_gbp"][i][t] for i in range(3)))
-        assert r["reward"][t] == pytest.approx(
-            -(r["grid_gbp"][t] + r["distribution_gbp"][t] + r["storage_gbp"][t])
-        )
+        assert r["reward"][t] == pytest.approx(-(r["grid_gbp"][t] + r["distribution_gbp"][t] + r["storage_gbp"][t]))
         assert r["grid_gbp"][t] == pytest.approx(r["bill_gbp"][t] + r["emissions_gbp"][t])
         # Clamped actions are reported.
         a_bat, a_heat, a_flex = r["actions"][t][0]
@@ -645,9 +625,7 @@ def test_no_physics_imports():
     with open(scalar.__file__) as f:
         tree = ast.parse(f.read())
     imported = [node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)]
-    imported += [
-        alias.name for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names
-    ]
+    imported += [alias.name for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names]
     assert not any(name and name.startswith("local_flex.physics") for name in imported), imported
     assert not any(name and name.startswith("torch") for name in imported), imported
     calls = [node.attr for node in ast.walk(tree) if isinstance(node, ast.Attribute)]

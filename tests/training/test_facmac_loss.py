@@ -18,8 +18,12 @@ N = 3
 def build(mode="hourly", beta=0.1, supervised=1.0, q_filter=False, mixer="qmix", seed=0):
     torch.manual_seed(seed)
     params = SystemParams(n_homes=N)
-    env = FlexEnv(random_scenario(params, 4, seed=1), params, mode=mode,
-                  observation=ObservationConfig(forecast=("grid_cost", "demand")))  # fmt: skip
+    env = FlexEnv(
+        random_scenario(params, 4, seed=1),
+        params,
+        mode=mode,
+        observation=ObservationConfig(forecast=("grid_cost", "demand")),
+    )
     obs = env.observations
     spec = env.full_action_spec_unbatched["agents", "action"]
     actor = make_actor(spec, obs.n_forecast, obs.horizon, obs.n_local, hidden=(32,))

@@ -11,9 +11,13 @@ from local_flex.training.replay import DemoMixReplay
 
 
 def fake(n, value, n_homes=2):
-    return TensorDict({"x": torch.full((n,), float(value)),
-                       "agents": TensorDict({"action": torch.full((n, n_homes, 3), float(value))}, [n, n_homes])},
-                      [n])  # fmt: skip
+    return TensorDict(
+        {
+            "x": torch.full((n,), float(value)),
+            "agents": TensorDict({"action": torch.full((n, n_homes, 3), float(value))}, [n, n_homes]),
+        },
+        [n],
+    )
 
 
 def test_every_batch_has_the_exact_demonstration_share():
@@ -23,8 +27,9 @@ def test_every_batch_has_the_exact_demonstration_share():
         batch = replay.sample(16)
         assert int(batch["is_demo"].sum()) == 4
         assert (batch["x"][batch["is_demo"]] == 1.0).all() and (batch["x"][~batch["is_demo"]] == 0.0).all()
-        torch.testing.assert_close(batch["agents", "demo_action"][batch["is_demo"]],
-                                   batch["agents", "action"][batch["is_demo"]])  # fmt: skip
+        torch.testing.assert_close(
+            batch["agents", "demo_action"][batch["is_demo"]], batch["agents", "action"][batch["is_demo"]]
+        )
         assert (batch["agents", "demo_action"][~batch["is_demo"]] == 0).all()
 
 
@@ -51,8 +56,11 @@ def test_no_demonstrations_means_exploration_only_and_bad_values_raise():
 def test_state_dict_round_trip_continues_identically(tmp_path):
     def make():
         r = DemoMixReplay(20, demonstrations=fake(6, 1.0), demo_fraction=0.5, seed=3)
-        r.extend(TensorDict({"x": torch.arange(30.0), "agents": TensorDict({"action": torch.zeros(30, 2, 3)},
-                                                                          [30, 2])}, [30]))  # fmt: skip
+        r.extend(
+            TensorDict(
+                {"x": torch.arange(30.0), "agents": TensorDict({"action": torch.zeros(30, 2, 3)}, [30, 2])}, [30]
+            )
+        )
         return r
 
     a = make()
@@ -74,9 +82,18 @@ def test_home_controller_equals_the_batched_policy(tmp_path, mode):
     spec = env.full_action_spec_unbatched["agents", "action"]
     actor = make_actor(spec, obs.n_forecast, obs.horizon, obs.n_local, hidden=(16, 16))
     td = actor(env.reset())
-    actor_spec = ActorSpec(mode=mode, n_steps=params.n_steps, n_channels=obs.n_forecast, horizon=obs.horizon,
-                           n_local=obs.n_local, kind="conv", conv_channels=5, hidden=(16, 16), forecast=obs.channels,
-                           local=obs.local_names)  # fmt: skip
+    actor_spec = ActorSpec(
+        mode=mode,
+        n_steps=params.n_steps,
+        n_channels=obs.n_forecast,
+        horizon=obs.horizon,
+        n_local=obs.n_local,
+        kind="conv",
+        conv_channels=5,
+        hidden=(16, 16),
+        forecast=obs.channels,
+        local=obs.local_names,
+    )
     path = save_actor(tmp_path / "actor.pt", actor, actor_spec)
     controller = HomeController.load(path)
     for day in range(3):

@@ -13,9 +13,19 @@ from local_flex.scenario import SystemParams, generate_scenario, save_csv_scenar
 from trainers.facmac import train
 
 CONFIGS = str(Path(__file__).resolve().parents[2] / "configs")
-TINY = ["n_homes=3", "data.train_days=24", "data.eval_days=6", "replay.demo_days=8", "collect.days_per_iteration=4",
-        "train.updates_per_iteration=2", "train.eval_every=3", "train.checkpoint_every=2", "replay.batch_size=16",
-        "model.actor_hidden=[32,32]", "model.critic_hidden=[32]"]  # fmt: skip
+TINY = [
+    "n_homes=3",
+    "data.train_days=24",
+    "data.eval_days=6",
+    "replay.demo_days=8",
+    "collect.days_per_iteration=4",
+    "train.updates_per_iteration=2",
+    "train.eval_every=3",
+    "train.checkpoint_every=2",
+    "replay.batch_size=16",
+    "model.actor_hidden=[32,32]",
+    "model.critic_hidden=[32]",
+]
 
 
 def run(tmp_path: Path, overrides: list[str], name: str = "run") -> dict:
@@ -28,10 +38,19 @@ def run(tmp_path: Path, overrides: list[str], name: str = "run") -> dict:
 
 def test_training_beats_both_baselines_on_held_out_days(tmp_path):
     """The script as a user runs it (a subprocess), on a small problem with a fixed seed (well under 60 s)."""
-    cmd = [sys.executable, "-m", "trainers.facmac", *TINY, "train.iterations=24", "seed=0",
-           f"cache_dir={tmp_path / 'cache'}", f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
-    subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=300,
-                   cwd=Path(__file__).resolve().parents[2])  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "trainers.facmac",
+        *TINY,
+        "train.iterations=24",
+        "seed=0",
+        f"cache_dir={tmp_path / 'cache'}",
+        f"hydra.run.dir={tmp_path / 'run'}",
+    ]
+    subprocess.run(
+        cmd, check=True, capture_output=True, text=True, timeout=300, cwd=Path(__file__).resolve().parents[2]
+    )
     results = json.loads((tmp_path / "run" / "results.json").read_text())
     report = results["report"]
     assert report["savings_gbp_per_home_month"]["total"] > 0
@@ -44,8 +63,10 @@ def test_resume_ends_where_the_uninterrupted_run_does(tmp_path):
     whole = run(tmp_path, ["train.iterations=6"], "whole")
     run(tmp_path, ["train.iterations=6", "train.stop_after_iterations=4"], "killed")
     with initialize_config_dir(config_dir=CONFIGS, version_base=None):
-        cfg = compose("facmac", overrides=[*TINY, f"cache_dir={tmp_path / 'cache'}", "train.iterations=6",
-                                           f"resume={tmp_path / 'killed'}"])  # fmt: skip
+        cfg = compose(
+            "facmac",
+            overrides=[*TINY, f"cache_dir={tmp_path / 'cache'}", "train.iterations=6", f"resume={tmp_path / 'killed'}"],
+        )
     resumed = train(cfg, tmp_path / "killed")
     a = torch.load(tmp_path / "whole" / "actor.pt", weights_only=True)["state_dict"]
     b = torch.load(tmp_path / "killed" / "actor.pt", weights_only=True)["state_dict"]
@@ -54,9 +75,21 @@ def test_resume_ends_where_the_uninterrupted_run_does(tmp_path):
     assert whole["report"]["savings_gbp_per_home_month"] == resumed["report"]["savings_gbp_per_home_month"]
 
 
-@pytest.mark.parametrize("overrides", [["algo.loss=maddpg"], ["algo.loss=iddpg"], ["mode=hourly", "replay.demo_days=2"],
-                                       ["model.actor=linear", "algo.hysteresis_beta=null", "algo.supervised_coef=0",
-                                        "model.mixer=qmix_hyper2", "algo.reward=cost"]])  # fmt: skip
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["algo.loss=maddpg"],
+        ["algo.loss=iddpg"],
+        ["mode=hourly", "replay.demo_days=2"],
+        [
+            "model.actor=linear",
+            "algo.hysteresis_beta=null",
+            "algo.supervised_coef=0",
+            "model.mixer=qmix_hyper2",
+            "algo.reward=cost",
+        ],
+    ],
+)
 def test_every_loss_and_mode_runs_through_the_same_trainer(tmp_path, overrides):
     results = run(tmp_path, ["train.iterations=3", "train.warmup_iterations=1", *overrides])
     assert results["report"]["n_homes"] == 3
@@ -65,8 +98,10 @@ def test_every_loss_and_mode_runs_through_the_same_trainer(tmp_path, overrides):
 def test_trains_on_a_csv_scenario(tmp_path):
     params = SystemParams(n_homes=3)
     save_csv_scenario(generate_scenario(params, 20, seed=4), params, tmp_path / "system.csv", tmp_path / "homes.csv")
-    results = run(tmp_path, ["data=csv", f"data.path={tmp_path}", "data.eval_days=4", "train.iterations=2",
-                             "train.warmup_iterations=1"])  # fmt: skip
+    results = run(
+        tmp_path,
+        ["data=csv", f"data.path={tmp_path}", "data.eval_days=4", "train.iterations=2", "train.warmup_iterations=1"],
+    )
     assert results["report"]["n_days"] == 4
 
 

@@ -1,0 +1,109 @@
+"""Batch API: bad input (infeasible days, solver failures), worker processes, progress bar, evaluation."""
+
+import pytest
+import torch
+from helpers import heterogeneous_params, random_scenario
+
+from local_flex.evaluation.baselines import BaselinePolicy
+from local_flex.evaluation.evaluate import evaluate_policy, optimum_summary
+from local_flex.evaluation.metrics import CostSummary
+from local_flex.optim import InfeasibleDayError, SolverFailure, solve_days
+from local_flex.scenario import ScenarioError, schema
+from local_flex.scenario.params import ComfortParams, SystemParams
+
+F64 = torch.float64
+
+
+@pytest.fixture(scope="module")
+def setup():
+    params = heterogeneous_params(4)
+    return params, random_scenario(params, 3, seed=2)
+
+
+def test_an_infeasible_ev_day_names_day_home_and_family(setup):
+    params, scenario = setup
+    bad = scenario.clone()
+    bad["homes", schema.EV_PLUGGED][2, 1] = False
+    bad["homes", schema.EV_DRIVING][2, 1] = 6.9  # 166 kWh of trips for a 60 kWh battery
+    with pytest.raises(InfeasibleDayError) as info:
+        solve_days(bad, params)
+    err = info.value
+    assert (err.day, err.home, err.family) == (2, 1, "EV battery")
+    assert "day 2, home 1" in str(err) and "EV battery" in str(err)
+    assert isinstance(err, ScenarioError)
+
+
+def test_an_infeasible_comfort_day_names_day_home_step_and_family():
+    # home 1 must be at exactly 50 degC from 07:00 to 08:00 and exactly 16 degC at every other step
+    comfort = ComfortParams(
+        t_required_high_degc=[20.0, 50.0],
+        high_periods_h=((7.0, 8.0),),
+        t_lower_offset_k=0.0,
+        t_upper_offset_k=0.0,
+        preheat_window_h=0.0,
+    )
+    params = SystemParams(n_homes=2, comfort=comfort)
+    scenario = random_scenario(params, 2, seed=0)
+    with pytest.raises(InfeasibleDayError) as info:
+        solve_days(scenario, params)
+    err = info.value
+    assert (err.day, err.home, err.family, err.step) == (1, 1, "comfort", 7)
+    assert "day 1, home 1" in str(err) and "comfort" in str(err) and "07:00" in str(err)
+    solve_days(scenario[:1], params)  # day 0 is feasible
+
+
+def test_a_malformed_scenario_is_a_scenario_error(setup):
+    params, scenario = setup
+    bad = scenario.clone()
+    bad["homes", schema.DEMAND][0, 0, 3] = float("nan")
+    with pytest.raises(ScenarioError) as info:
+        solve_days(bad, params)
+    assert not isinstance(info.value, InfeasibleDayError)
+
+
+@pytest.mark.filterwarnings("ignore:Solution may be inaccurate")
+def test_a_solver_failure_reports_status_and_day(setup):
+    params, scenario = setup
+    with pytest.raises(SolverFailure) as info:
+        solve_days(scenario, params, solver_opts={"max_iter": 2})
+    assert info.value.status == "user_limit" and info.value.day == 0
+    assert "user_limit" in str(info.value) and "day 0" in str(info.value)
+
+
+def test_other_solvers_by_name(setup):
+    params, scenario = setup
+    reference = solve_days(scenario[:1], params)
+    other = solve_days(scenario[:1], params, solver="SCS", solver_opts={"eps_abs": 1e-7, "eps_rel": 1e-7})
+    torch.testing.assert_close(other["total_gbp"], reference["total_gbp"], rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize("mp_context", [None, "spawn"])
+def test_worker_processes_give_the_same_result_and_a_progress_bar(setup, capsys, mp_context):
+    params, scenario = setup
+    serial = solve_days(scenario, params)
+    parallel = solve_days(scenario, params, n_workers=2, progress=True, mp_context=mp_context)
+    torch.testing.assert_close(parallel["total_gbp"], serial["total_gbp"], rtol=1e-7, atol=1e-8)
+    assert "omniscient optimum" in capsys.readouterr().err
+
+
+def test_evaluation_reports_include_the_optimum_and_the_fraction(setup):
+    params, scenario = setup
+    summary = optimum_summary(scenario, params)
+    assert isinstance(summary, CostSummary)
+    report = evaluate_policy(
+        BaselinePolicy(params, "comfort_matched"), scenario, params, dtype=F64, optimum="solve", name="comfort_matched"
+    )
+    assert report.optimum.terms_gbp["total_gbp"] == pytest.approx(summary.terms_gbp["total_gbp"])
+    d = report.to_dict()
+    assert 0.0 < d["fraction_of_optimum"] < 1.0
+    assert d["optimum_savings_gbp_per_home_month"]["total"] > d["savings_gbp_per_home_month"]["total"]
+    assert "fraction of the optimum" in report.table()
+    with pytest.raises(ValueError):
+        evaluate_policy(BaselinePolicy(params), scenario, params, optimum="best")
+
+
+def test_optimum_summary_lives_in_evaluation():
+    import local_flex.optim
+
+    with pytest.raises(AttributeError, match="local_flex.evaluation"):
+        local_flex.optim.optimum_summary  # noqa: B018
