@@ -48,8 +48,11 @@ collect:
 
 replay:
   capacity: 4096              # exploration transitions kept
-  batch_size: 64
-  demo_days: 64               # training days solved by the optimiser for demonstrations (0 = none)
+  batch_days: 64              # days per batch (at most) ...
+  batch_home_days: 2048       # ... and at most this many home-days: large fleets sample fewer days (>= min_days)
+  demo_days: 64               # training days solved by the optimiser for demonstrations (0 = none), at most ...
+  demo_home_days: 6400        # ... this many home-days (>= min_days)
+  min_days: 8
   demo_fraction: 0.25         # exact share of demonstrations in every batch
   demo_anneal_updates: null   # decay the share linearly to 0 over this many updates (null = constant)
 

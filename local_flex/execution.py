@@ -12,7 +12,6 @@ Example:
 from __future__ import annotations
 
 import dataclasses
-import io
 import os
 from pathlib import Path
 
@@ -24,7 +23,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from local_flex.envs.flex_env import ACTION_HIGH, ACTION_LOW
 from local_flex.envs.observations import ObservationConfig
-from local_flex.io import atomic_write_bytes
+from local_flex.io import atomic_torch_save
 from local_flex.modules.actors import ACTION, OBS_FORECAST, OBS_LOCAL, make_actor
 
 FORMAT_VERSION = 1
@@ -81,9 +80,7 @@ def save_actor(path: str | os.PathLike, actor: TensorDictSequential, spec: Actor
         "spec": dataclasses.asdict(spec),
         "state_dict": {k: v.detach().cpu() for k, v in actor.state_dict().items()},
     }
-    buffer = io.BytesIO()
-    torch.save(blob, buffer)
-    return atomic_write_bytes(path, buffer.getvalue())
+    return atomic_torch_save(path, blob)
 
 
 class HomeController:

@@ -26,6 +26,17 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     return path
 
 
+def atomic_torch_save(path: str | os.PathLike, obj: Any) -> Path:
+    """``torch.save`` of plain tensors and numbers, written atomically (load with ``weights_only=True``)."""
+    import io
+
+    import torch
+
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    return atomic_write_bytes(path, buffer.getvalue())
+
+
 def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
     """JSON (indented, sorted keys kept as given) written atomically."""
     return atomic_write_bytes(path, (json.dumps(obj, indent=2, default=_default) + "\n").encode())

@@ -41,6 +41,7 @@ from local_flex.training.setup import (
     PlanPolicy,
     baseline_rewards,
     demonstration_plans,
+    fleet_days,
     observation_config,
     system_params,
     transitions,
@@ -89,12 +90,15 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     )
     explore = TensorDictSequential(actor, noise)
 
-    # Demonstrations: the optimum of the first demo_days training days, replayed through the same env.
+    # Demonstrations: the optimum of the first training days, replayed through the same env. Large fleets use fewer
+    # days (a bounded number of home-days), as they do for batches, so the cost per update stays bounded.
     demos = None
+    n_demo_days = fleet_days(params.n_homes, cfg.replay.demo_days, cfg.replay.demo_home_days, cfg.replay.min_days)
+    batch_days = fleet_days(params.n_homes, cfg.replay.batch_days, cfg.replay.batch_home_days, cfg.replay.min_days)
     if cfg.replay.demo_days > 0:
-        demo_days = train_days[: cfg.replay.demo_days]
+        demo_days = train_days[:n_demo_days]
         plans = demonstration_plans(demo_days, params, cache_dir=cfg.cache_dir)
-        demo_baseline = None if baseline is None else baseline[: cfg.replay.demo_days]
+        demo_baseline = None if baseline is None else baseline[:n_demo_days]
         _, demo_env = make_env(
             demo_days, params, cfg, observation, demo_baseline, demo_days.batch_size[0], "sequential"
         )
@@ -107,7 +111,9 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         seed=cfg.seed + 2,
         device=cfg.device,
     )
+    eval_start = time.perf_counter()
     evaluation = EvaluationContext.build(eval_days, params, cfg.mode, observation, with_optimum=True, device=cfg.device)
+    eval_seconds = time.perf_counter() - eval_start  # evaluation is not training: its time is kept apart
 
     first, elapsed_before, history = 0, 0.0, []
     checkpoint = latest_checkpoint(run_dir / "checkpoints") if cfg.resume else None
@@ -130,7 +136,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             "env_sampler": base_env.sampler_state(),
             "torch_rng": torch.get_rng_state(),
             "iteration": iteration,
-            "elapsed_s": elapsed_before + time.perf_counter() - start,
+            "elapsed_s": elapsed_before + time.perf_counter() - start - eval_seconds,
             "history": history,
             "actor": actor.state_dict(),
         }
@@ -150,14 +156,16 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         if iteration >= cfg.train.warmup_iterations:
             update_start = time.perf_counter()
             for _ in range(cfg.train.updates_per_iteration):
-                sample = replay.sample(cfg.replay.batch_size)
+                sample = replay.sample(batch_days)
                 losses = learner.update(add_agent_targets(sample) if algo.loss == "iddpg" else sample)
                 replay.anneal()
             metrics.update({f"loss/{k}": v for k, v in losses.items()})
             metrics["time/update_s"] = time.perf_counter() - update_start
         done = iteration + 1
         if done % cfg.train.eval_every == 0 or done == cfg.train.iterations:
+            eval_start = time.perf_counter()
             report = evaluation.evaluate(actor)
+            eval_seconds += time.perf_counter() - eval_start
             savings, fraction = report.savings()["total"], report.fraction_of_optimum()
             history.append({"iteration": done, "savings_gbp_per_home_month": savings, "fraction_of_optimum": fraction})
             metrics.update({"eval/savings_gbp_per_home_month": savings, "eval/fraction_of_optimum": fraction or 0.0})
@@ -170,7 +178,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             return {"stopped_at": done}
     logger.close()
 
-    wall_clock = elapsed_before + time.perf_counter() - start
+    wall_clock = elapsed_before + time.perf_counter() - start - eval_seconds
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         report = evaluation.evaluate(actor, name=algo.loss)
     print(report.table())
@@ -192,6 +200,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         "config": OmegaConf.to_container(cfg, resolve=True),
         "report": report.to_dict(),
         "train_wall_clock_s": wall_clock,
+        "batch_days": batch_days,
+        "demo_days": n_demo_days if cfg.replay.demo_days > 0 else 0,
         "history": history,
         "run_dir": str(run_dir),
     }

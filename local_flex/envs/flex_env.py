@@ -308,7 +308,7 @@ class FlexEnv(EnvBase):
         if self.mode == "day_ahead":
             observed = obs.observe(day, torch.zeros_like(day), obs.day_local(day))
         else:
-            observed = obs.observe(day, step, obs.hourly_local(step, state, windows, plugged))
+            observed = obs.observe(day, step, obs.hourly_local(day, step, state, windows, plugged))
         agents = {
             "observation": TensorDict(
                 {"forecast": observed.pop("forecast"), "local": observed.pop("local")}, batch_size=(b, n)
@@ -353,6 +353,6 @@ class FlexEnv(EnvBase):
 
 
 def _leaf_spec(shape: Sequence[int], key: str, dtype: torch.dtype, device) -> Unbounded | Categorical:
-    if key == "heat_conflict":
+    if key in ("heat_conflict", "ev_plugged"):
         return Categorical(2, shape=shape, dtype=torch.bool, device=device)
     return Unbounded(shape=shape, dtype=dtype, device=device)

@@ -56,6 +56,7 @@ FORECAST_FEATURES: dict[str, tuple[bool, Callable[[DayTables, float], torch.Tens
 }
 
 HOURLY_LOCAL_FEATURES = (
+    "grid_cost_position",
     "time_of_day",
     "ev_energy",
     "ev_plugged_now",
@@ -146,6 +147,12 @@ class ObservationBuilder:
         # The public windows are small ([days, T + 1, 1, C, H]): stored contiguous for fast row selection.
         self._public_windows = None if public_windows is None else public_windows.flatten(0, 1).contiguous()
         self._private_windows = stacked(private)
+        # Today's grid cost at this step within the day's range (0 = cheapest hour, 1 = dearest): day-ahead prices
+        # are public, so a home knows where the current hour stands. Padded with one step past the end of the day.
+        c_grid = tables.system[..., 2]
+        low, high = c_grid.amin(-1, keepdim=True), c_grid.amax(-1, keepdim=True)
+        position = torch.where(high > low, (c_grid - low) / (high - low).clamp(min=1e-12), torch.zeros_like(c_grid))
+        self._cost_position = torch.cat([position, position[:, -1:]], -1).flatten()
         c = tables.constants
         self._inv_capacity = torch.where(c.e_capacity_kwh > 0, 1.0 / c.e_capacity_kwh.clamp(min=1e-9), 0.0)
         self._ev_step_scale = 1.0 / (7.0 * dt_h)
@@ -206,10 +213,15 @@ class ObservationBuilder:
             out["state_full"] = torch.cat([forecast.flatten(2), local], dim=-1).flatten(1)
         return out
 
-    def hourly_local(self, step: torch.Tensor, state, windows, plugged: torch.Tensor) -> torch.Tensor:
+    def hourly_local(
+        self, day: torch.Tensor, step: torch.Tensor, state, windows, plugged: torch.Tensor
+    ) -> torch.Tensor:
         """Local scalars ``[B, n, k]`` in hourly mode."""
         b, n = state.e_ev_kwh.shape
         values = {
+            "grid_cost_position": lambda: (
+                self._cost_position.index_select(0, day * (self.tables.n_steps + 1) + step).unsqueeze(-1).expand(b, n)
+            ),
             "time_of_day": lambda: (step.to(state.e_ev_kwh.dtype) / self.tables.n_steps).unsqueeze(-1).expand(b, n),
             "ev_energy": lambda: state.e_ev_kwh * self._inv_capacity,
             "ev_plugged_now": lambda: plugged,

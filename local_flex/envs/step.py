@@ -41,6 +41,10 @@ class Windows(NamedTuple):
     t_air_free_degc: torch.Tensor
     t_mass_free_next_degc: torch.Tensor
     heat_conflict: torch.Tensor
+    ev_plugged: torch.Tensor
+    """EV at home this step (bool)."""
+    base_import_kwh: torch.Tensor
+    """Import before any decision: the fixed part of demand minus PV."""
 
 
 class Decisions(NamedTuple):
@@ -89,7 +93,20 @@ def step_windows(state: HomeState, home: HomeStep, c: HomeConstants) -> Windows:
         c.has_heating,
     )
     flex_min, flex_max = flex_load.flex_window(state.flex_served_kwh, home.flex_cum_arrived_kwh, home.flex_cum_due_kwh)
-    return Windows(delta_min, delta_max, heat_min, heat_max, flex_min, flex_max, t_air_free, t_mass_free_next, conflict)
+    base_import = home.fixed_kwh - home.pv_kwh
+    return Windows(
+        delta_min,
+        delta_max,
+        heat_min,
+        heat_max,
+        flex_min,
+        flex_max,
+        t_air_free,
+        t_mass_free_next,
+        conflict,
+        plugged,
+        base_import,
+    )
 
 
 def apply_action(

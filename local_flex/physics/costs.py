@@ -28,6 +28,18 @@ def carbon_cost_per_kwh(carbon_g_per_kwh: torch.Tensor, scc_gbp_per_tco2: float)
     return carbon_g_per_kwh * (scc_gbp_per_tco2 * 1e-6)
 
 
+def grid_cost(
+    g_kwh: torch.Tensor, price_gbp_per_kwh: torch.Tensor, carbon_cost_gbp_per_kwh: torch.Tensor, eps_grid_per_kwh: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Energy bill and emissions of a substation import ``g`` (any shape broadcasting with the coefficients).
+
+    ``bill = price (g + L)``, ``emissions = cc (g + L)`` with the loss term ``L = eps g^2`` where ``C_g > 0``.
+    """
+    c_grid = price_gbp_per_kwh + carbon_cost_gbp_per_kwh
+    energy_with_losses = g_kwh + eps_grid_per_kwh * (c_grid > 0).to(g_kwh.dtype) * g_kwh * g_kwh
+    return price_gbp_per_kwh * energy_with_losses, carbon_cost_gbp_per_kwh * energy_with_losses
+
+
 class StepCosts(NamedTuple):
     """Cost terms of one step [GBP]; system terms ``[*B]``, per-home terms ``[*B, n]``."""
 
@@ -70,11 +82,7 @@ def step_costs(
         >>> [round(float(x), 4) for x in (c.grid_gbp, c.distribution_gbp, c.storage_gbp, c.total_gbp)]
         [0.12, 0.01, 0.015, 0.145]
     """
-    g = p_net_kwh.sum(-1)
-    c_grid = price_gbp_per_kwh + carbon_cost_gbp_per_kwh
-    energy_with_losses = g + eps_grid_per_kwh * (c_grid > 0).to(g.dtype) * g * g
-    bill = price_gbp_per_kwh * energy_with_losses
-    emissions = carbon_cost_gbp_per_kwh * energy_with_losses
+    bill, emissions = grid_cost(p_net_kwh.sum(-1), price_gbp_per_kwh, carbon_cost_gbp_per_kwh, eps_grid_per_kwh)
     home_distribution = c_distribution_gbp_per_kwh * (-p_net_kwh).clamp(min=0.0)
     home_storage = c_storage_gbp_per_kwh * throughput_kwh
     return StepCosts(

@@ -8,13 +8,12 @@ of the newest is then written (atomically too) to ``latest``.
 
 from __future__ import annotations
 
-import io
 import os
 from pathlib import Path
 
 import torch
 
-from local_flex.io import atomic_write_bytes
+from local_flex.io import atomic_torch_save, atomic_write_bytes
 
 LATEST = "latest"
 
@@ -22,9 +21,7 @@ LATEST = "latest"
 def save_checkpoint(folder: str | os.PathLike, name: str, state: dict, keep: int = 2) -> Path:
     """Write ``state`` as ``folder/name.pt`` atomically, point ``folder/latest`` at it, keep the newest ``keep``."""
     folder = Path(folder)
-    buffer = io.BytesIO()
-    torch.save(state, buffer)
-    path = atomic_write_bytes(folder / f"{name}.pt", buffer.getvalue())
+    path = atomic_torch_save(folder / f"{name}.pt", state)
     atomic_write_bytes(folder / LATEST, f"{path.name}\n".encode())
     checkpoints = sorted(folder.glob("*.pt"), key=lambda p: p.stat().st_mtime)
     for old in checkpoints[:-keep]:

@@ -41,6 +41,13 @@ def observation_config(config: Mapping[str, Any]) -> ObservationConfig:
     )
 
 
+def fleet_days(n_homes: int, max_days: int, home_days: int | None, min_days: int) -> int:
+    """Days per batch (or of demonstrations) for a fleet: at most ``max_days`` and ``home_days / n_homes``, at
+    least ``min_days`` (large fleets see fewer days, each with many homes; the cost per update stays bounded)."""
+    days = max_days if home_days is None else min(max_days, home_days // n_homes)
+    return max(min(min_days, max_days), days)
+
+
 def baseline_rewards(scenario: TensorDictBase, params: SystemParams, mode: str, device="cpu") -> torch.Tensor:
     """Reward of the comfort-matched baseline on every day of ``scenario``: ``[days]`` (day-ahead, the day's
     total) or ``[days, T]`` (hourly, per step). Minus its cost, in GBP for the whole system."""

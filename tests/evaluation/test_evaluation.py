@@ -112,8 +112,14 @@ def test_evaluate_policy_against_baselines_in_both_modes():
     params = heterogeneous_params(4)
     scenario = random_scenario(params, 4, seed=2)
     reports = [
-        evaluate_policy(ConstantPolicy((0.0, 0.0, 0.5), mode), scenario, params, mode=mode, dtype=F64,
-                        optimum=None if mode == "day_ahead" else "solve")
+        evaluate_policy(
+            ConstantPolicy((0.0, 0.0, 0.5), mode),
+            scenario,
+            params,
+            mode=mode,
+            dtype=F64,
+            optimum=None if mode == "day_ahead" else "solve",
+        )
         for mode in ("hourly", "day_ahead")
     ]
     assert reports[0].savings()["total"] == pytest.approx(reports[1].savings()["total"])

@@ -22,7 +22,7 @@ TINY = [
     "train.updates_per_iteration=2",
     "train.eval_every=3",
     "train.checkpoint_every=2",
-    "replay.batch_size=16",
+    "replay.batch_days=16",
     "model.actor_hidden=[32,32]",
     "model.critic_hidden=[32]",
 ]

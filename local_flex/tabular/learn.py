@@ -1,0 +1,129 @@
+"""One day of tabular Q-learning for every slot of an hourly environment (IQL, OIQ or OMQ)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs.utils import step_mdp
+
+from local_flex.envs.flex_env import FlexEnv
+from local_flex.physics import aggregate
+from local_flex.tabular.marginal import marginal_rewards
+from local_flex.tabular.policy import LEVEL, TabularPolicy, action_for_mu, mu_breakpoints, state_index
+from local_flex.tabular.qtable import QTables
+
+METHODS = ("iql", "oiq", "omq")
+
+
+@dataclass(frozen=True)
+class QLearningConfig:
+    """Hyperparameters of the tabular family (configs/qlearning.yaml).
+
+    Attributes:
+        method: ``"iql"`` (own exploration, global reward), ``"oiq"`` (the optimum's actions, global reward),
+            ``"omq"`` (the optimum's actions, marginal rewards).
+        n_levels: levels of the aggregated action mu.
+        learning_rate: step size alpha.
+        hysteresis_beta: weight of negative TD errors (``None``: plain Q-learning).
+        gamma: discount factor between the hours of a day.
+        epsilon: exploration probability of IQL at the start; decays linearly to ``epsilon_end``.
+        epsilon_end: final exploration probability.
+        default_mu: the default action of the marginal reward (1 = the inflexible end of the range).
+    """
+
+    method: str = "omq"
+    n_levels: int = 10
+    learning_rate: float = 0.1
+    hysteresis_beta: float | None = None
+    gamma: float = 0.7
+    epsilon: float = 0.3
+    epsilon_end: float = 0.02
+    default_mu: float = 1.0
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"method = {self.method!r}: must be one of {METHODS}")
+        if self.n_levels < 2:
+            raise ValueError(f"n_levels = {self.n_levels!r}: must be >= 2")
+        if not 0 < self.learning_rate <= 1:
+            raise ValueError(f"learning_rate = {self.learning_rate!r}: must lie in (0, 1]")
+        if self.hysteresis_beta is not None and not 0 < self.hysteresis_beta <= 1:
+            raise ValueError(f"hysteresis_beta = {self.hysteresis_beta!r}: must lie in (0, 1] or be null")
+        if not 0 <= self.gamma <= 1:
+            raise ValueError(f"gamma = {self.gamma!r}: must lie in [0, 1]")
+
+
+class OptimumLevels:
+    """The optimum's decisions projected onto the mu levels, step by step (OIQ and OMQ act with these).
+
+    Args:
+        decisions: the optimum's ``("trajectory", "homes")`` decisions of the environment's pool days, each
+            ``[days, n, T]``: ``ev_delta_kwh``, ``heat_kwh``, ``flex_served_kwh``.
+        n_levels: levels of mu.
+    """
+
+    def __init__(self, decisions: TensorDictBase, n_levels: int):
+        self.decisions = {k: decisions.get(k) for k in ("ev_delta_kwh", "heat_kwh", "flex_served_kwh")}
+        self.n_levels = n_levels
+
+    def levels(self, tensordict: TensorDictBase, eta_charge, eta_discharge) -> torch.Tensor:
+        day = tensordict.get("day_index").reshape(-1)
+        step = tensordict.get("step").reshape(-1)
+        window = tensordict.get(("agents", "window"))
+        _, net_import = mu_breakpoints(tensordict, eta_charge, eta_discharge)
+        dtype = net_import.dtype
+        at = {k: v[day].gather(-1, step.view(-1, 1, 1).expand(-1, v.shape[1], 1)).squeeze(-1).to(dtype)
+              for k, v in self.decisions.items()}  # fmt: skip
+        mu = aggregate.mu_from_decisions(
+            at["ev_delta_kwh"], at["heat_kwh"], at["flex_served_kwh"], window.get("base_import_kwh"),
+            window.get("ev_plugged"), eta_charge.to(dtype), eta_discharge.to(dtype), net_import,
+        )  # fmt: skip
+        return (mu * (self.n_levels - 1)).round().long()
+
+
+def run_day(
+    env: FlexEnv,
+    tables: QTables,
+    policy: TabularPolicy,
+    config: QLearningConfig,
+    epsilon: float,
+    optimum: OptimumLevels | None = None,
+) -> dict[str, float]:
+    """Simulate one day in every slot of ``env`` and update the Q-tables after every step.
+
+    The reward learned from is the global reward per home (IQL, OIQ) or the home's marginal reward (OMQ), both in
+    GBP per home.
+    """
+    td = env.reset()
+    n = env.n_homes
+    feature = policy.feature_index
+    eta_c, eta_d = policy.eta_charge, policy.eta_discharge
+    policy.epsilon = epsilon
+    total_reward, total_abs_td = 0.0, 0.0
+    for _ in range(env.n_steps):
+        state = state_index(td, feature)
+        if optimum is None:
+            td = policy(td)
+            level = td.get(LEVEL)
+        else:
+            level = optimum.levels(td, eta_c, eta_d).clamp(0, config.n_levels - 1)
+            mu = level.to(eta_c.dtype) / (config.n_levels - 1)
+            td.set(("agents", "action"), action_for_mu(td, mu, eta_c, eta_d).to(td.get(("agents", "observation",
+                                                                                     "local")).dtype))  # fmt: skip
+        out = env.step(td)
+        nxt = out.get("next")
+        if config.method == "omq":
+            default = action_for_mu(td, torch.full_like(eta_c.expand(level.shape), config.default_mu), eta_c, eta_d)
+            reward = marginal_rewards(env, out, default.to(td.get(("agents", "action")).dtype))
+        else:
+            reward = (nxt.get("reward") / n).expand(level.shape)
+        done = nxt.get("terminated").to(torch.float64).expand(level.shape)
+        next_value = tables.values(state_index(nxt, feature)).max(-1).values
+        target = reward.to(torch.float64) + config.gamma * (1.0 - done) * next_value
+        delta = tables.update(state, level, target, config.learning_rate, config.hysteresis_beta)
+        total_reward += float(nxt.get("reward").sum()) / (n * env.batch_size[0])
+        total_abs_td += float(delta.abs().mean())
+        td = step_mdp(out)
+    return {"reward_gbp_per_home_day": total_reward, "mean_abs_td": total_abs_td / env.n_steps}

@@ -1,0 +1,43 @@
+"""Marginal (difference) rewards: every home's reward minus the reward had it alone taken the default action.
+
+Homes interact within a step only through the sums that enter the cost (the substation import in the grid cost,
+the distribution and storage totals). So one environment step with *every* home on the default action, from the
+same state, gives each home's own counterfactual import and costs; the counterfactual system cost of home ``i``
+swaps home ``i``'s terms into the actual totals. This is exactly ``r(all greedy) - r(i default, others greedy)``
+for all ``n`` homes from one batched evaluation, O(n) work instead of n + 1 simulations (tested against them).
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+
+from local_flex.envs.flex_env import FlexEnv
+from local_flex.physics.costs import grid_cost
+
+
+def marginal_rewards(env: FlexEnv, acted: TensorDictBase, default_action: torch.Tensor) -> torch.Tensor:
+    """``[B, n]`` marginal rewards of the step in ``acted`` (output of ``env.step``, ``log_info=True``).
+
+    Args:
+        env: the (hourly, logging) environment that produced ``acted``.
+        acted: the step's input and ``"next"`` output.
+        default_action: the default action ``[B, n, 3]`` (e.g. the one of mu = 1).
+    """
+    counterfactual = acted.exclude("next").clone(False)
+    counterfactual.set(("agents", "action"), default_action)
+    default = env.step(counterfactual).get("next")
+    actual = acted.get("next")
+    homes, homes_d = actual.get(("agents", "info")), default.get(("agents", "info"))
+    system = actual.get("info")
+    p, p_d = homes.get("p_net_kwh"), homes_d.get("p_net_kwh")
+    g_alt = system.get("grid_import_kwh").unsqueeze(-1) - p + p_d  # substation import with home i on default
+    day = acted.get("day_index").reshape(-1)
+    step = acted.get("step").reshape(-1)
+    rows = env.tables.system_rows(day, step)
+    price, carbon = rows[:, 0:1], rows[:, 1:2]
+    bill, emissions = grid_cost(g_alt, price, carbon, env.params.grid.eps_grid_per_kwh)
+    others = {k: system.get(k).unsqueeze(-1) - homes.get(k) + homes_d.get(k) for k in ("distribution_gbp",
+                                                                                      "storage_gbp")}  # fmt: skip
+    cost_alt = bill + emissions + others["distribution_gbp"] + others["storage_gbp"]
+    return actual.get("reward") + cost_alt  # r_actual - r_alt = -cost_actual + cost_alt

@@ -1,0 +1,127 @@
+import pytest
+import torch
+from helpers import heterogeneous_params, random_scenario
+from hydra import compose, initialize_config_dir
+from torchrl.envs.utils import step_mdp
+
+from local_flex.envs import FlexEnv, ObservationConfig
+from local_flex.physics import aggregate
+from local_flex.tabular import QTables, TabularPolicy, marginal_rewards
+from local_flex.tabular.learn import QLearningConfig
+from local_flex.tabular.policy import STATE_FEATURE, action_for_mu, mu_breakpoints, state_index
+
+F64 = torch.float64
+OBS = ObservationConfig(forecast=("grid_cost",), local=(STATE_FEATURE, "ev_energy"))
+
+
+def env_at_step(steps=8, seed=0, log_info=True):
+    params = heterogeneous_params(4)
+    env = FlexEnv(random_scenario(params, 3, seed=seed), params, observation=OBS, dtype=F64, log_info=log_info)
+    td = env.reset()
+    g = torch.Generator().manual_seed(seed)
+    for _ in range(steps):
+        a = torch.rand(3, 4, 3, generator=g, dtype=F64)
+        a[..., 0] = 2 * a[..., 0] - 1
+        td["agents", "action"] = a
+        td = step_mdp(env.step(td))
+    return params, env, td
+
+
+def test_breakpoints_are_ordered_and_mu_ends_are_the_extremes():
+    params, env, td = env_at_step()
+    homes = params.home_tensors(F64)
+    points, p = mu_breakpoints(td, homes["eta_charge"], homes["eta_discharge"])
+    assert (p[..., 1:] >= p[..., :-1] - 1e-12).all()
+    w = td["agents", "window"]
+    lo = aggregate.decisions_from_mu(torch.zeros(3, 4, dtype=F64), points, p)
+    hi = aggregate.decisions_from_mu(torch.ones(3, 4, dtype=F64), points, p)
+    torch.testing.assert_close(lo.ev_delta_kwh, w["ev_delta_min_kwh"])
+    torch.testing.assert_close(lo.heat_kwh, w["heat_min_kwh"])
+    torch.testing.assert_close(lo.flex_served_kwh, w["flex_min_kwh"])
+    torch.testing.assert_close(hi.ev_delta_kwh, w["ev_delta_max_kwh"])
+    torch.testing.assert_close(hi.heat_kwh, w["heat_max_kwh"])
+    torch.testing.assert_close(hi.flex_served_kwh, w["flex_max_kwh"])
+
+
+@pytest.mark.parametrize("mu", [0.0, 0.15, 0.4, 0.62, 0.9, 1.0])
+def test_every_mu_is_feasible_and_its_net_import_is_linear_in_mu(mu):
+    params, env, td = env_at_step(seed=3)
+    homes = params.home_tensors(F64)
+    eta_c, eta_d = homes["eta_charge"], homes["eta_discharge"]
+    points, p = mu_breakpoints(td, eta_c, eta_d)
+    w = td["agents", "window"]
+    d = aggregate.decisions_from_mu(torch.full((3, 4), mu, dtype=F64), points, p)
+    assert (d.ev_delta_kwh >= w["ev_delta_min_kwh"] - 1e-9).all() and (
+        d.ev_delta_kwh <= w["ev_delta_max_kwh"] + 1e-9
+    ).all()
+    assert (d.heat_kwh >= w["heat_min_kwh"] - 1e-9).all() and (d.heat_kwh <= w["heat_max_kwh"] + 1e-9).all()
+    assert (d.flex_served_kwh >= w["flex_min_kwh"] - 1e-9).all()
+    back = aggregate.mu_from_decisions(d.ev_delta_kwh, d.heat_kwh, d.flex_served_kwh, w["base_import_kwh"],
+                                       w["ev_plugged"], eta_c, eta_d, p)  # fmt: skip
+    span = p[..., -1] - p[..., 0]
+    torch.testing.assert_close(back[span > 1e-9], torch.full_like(back[span > 1e-9], mu), atol=1e-9, rtol=0)
+    # Through the environment the action reproduces the decisions.
+    td["agents", "action"] = action_for_mu(td, torch.full((3, 4), mu, dtype=F64), eta_c, eta_d)
+    info = env.step(td)["next", "agents", "info"]
+    torch.testing.assert_close(info["heat_kwh"], d.heat_kwh, atol=1e-9, rtol=0)
+    torch.testing.assert_close(info["ev_delta_kwh"], d.ev_delta_kwh, atol=1e-9, rtol=0)
+
+
+def test_marginal_rewards_equal_n_counterfactual_simulations():
+    params, env, td = env_at_step(steps=10)
+    homes = params.home_tensors(F64)
+    eta_c, eta_d = homes["eta_charge"], homes["eta_discharge"]
+    td["agents", "action"] = action_for_mu(td, torch.full((3, 4), 0.3, dtype=F64), eta_c, eta_d)
+    default = action_for_mu(td, torch.ones(3, 4, dtype=F64), eta_c, eta_d)
+    out = env.step(td.clone())
+    fast = marginal_rewards(env, out, default)
+    reward = out["next", "reward"].squeeze(-1)
+    for i in range(4):
+        alt = td.clone()
+        alt["agents", "action"][:, i] = default[:, i]
+        r_alt = env.step(alt)["next", "reward"].squeeze(-1)
+        torch.testing.assert_close(fast[:, i], reward - r_alt, atol=1e-9, rtol=0)
+
+
+def test_q_update_averages_cells_and_hysteresis_damps_negative_errors():
+    tables = QTables(n_homes=2, n_states=3, n_levels=4)
+    state = torch.tensor([[0, 1], [0, 2]])
+    level = torch.tensor([[1, 1], [1, 3]])
+    target = torch.tensor([[2.0, -1.0], [4.0, 5.0]], dtype=F64)
+    tables.update(state, level, target, learning_rate=0.5)
+    assert float(tables.q[0, 0, 1]) == pytest.approx(0.5 * 3.0)  # two days hit the same cell: mean TD error 3
+    assert float(tables.q[1, 1, 1]) == pytest.approx(-0.5) and float(tables.q[1, 2, 3]) == pytest.approx(2.5)
+    optimistic = QTables(n_homes=1, n_states=1, n_levels=1)
+    optimistic.update(torch.zeros(1, 1, dtype=torch.long), torch.zeros(1, 1, dtype=torch.long),
+                      torch.tensor([[-1.0]], dtype=F64), learning_rate=0.5, hysteresis_beta=0.1)  # fmt: skip
+    assert float(optimistic.q[0, 0, 0]) == pytest.approx(-0.05)
+
+
+def test_greedy_policy_follows_the_table_and_state_is_the_cost_level():
+    params, env, td = env_at_step(steps=12, log_info=False)
+    tables = QTables(4, 3, 10)
+    tables.q[..., 7] = 1.0
+    policy = TabularPolicy(tables, params, feature_index=0, epsilon=0.0)
+    out = policy(td.clone())
+    assert (out["agents", "level"] == 7).all()
+    position = td["agents", "observation", "local"][..., 0]
+    assert ((position >= 0) & (position <= 1)).all()
+    torch.testing.assert_close(state_index(td, 0), (position * 3).long().clamp(0, 2))
+    with pytest.raises(ValueError, match="method = 'sarsa'"):
+        QLearningConfig(method="sarsa")
+
+
+@pytest.mark.parametrize("method", ["iql", "oiq", "omq"])
+def test_qlearning_trainer_runs_every_method(tmp_path, method):
+    from pathlib import Path
+
+    from trainers.qlearning import train
+
+    configs = str(Path(__file__).resolve().parents[2] / "configs")
+    with initialize_config_dir(config_dir=configs, version_base=None):
+        cfg = compose("qlearning", overrides=[f"method={method}", "n_homes=3", "data.train_days=16", "data.eval_days=4",
+                                              "iterations=4", "eval_every=4", "days_per_iteration=4",
+                                              "optimum_days=8"])  # fmt: skip
+    results = train(cfg, tmp_path)
+    assert results["report"]["n_homes"] == 3 and (tmp_path / "qtables.pt").exists()
+    assert "fraction_of_optimum" in results["report"]
