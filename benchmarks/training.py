@@ -29,16 +29,8 @@ from trainers.facmac import train
 CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
 TARGET_FRACTION = 0.8
 TARGET_WALL_CLOCK_S = 15 * 60
-ABLATION = {
-    "conv+hyst+sup": [],
-    "conv+hyst": ["algo.supervised_coef=0", "replay.demo_days=0"],
-    "conv+sup": ["algo.hysteresis_beta=null"],
-    "conv": ["algo.hysteresis_beta=null", "algo.supervised_coef=0", "replay.demo_days=0"],
-    "linear+hyst+sup": ["model.actor=linear"],
-    "linear+hyst": ["model.actor=linear", "algo.supervised_coef=0", "replay.demo_days=0"],
-    "linear+sup": ["model.actor=linear", "algo.hysteresis_beta=null"],
-    "linear": ["model.actor=linear", "algo.hysteresis_beta=null", "algo.supervised_coef=0", "replay.demo_days=0"],
-}
+# The ablation presets of configs/ablation/ (conv/linear x hysteresis on/off x supervised loss on/off).
+ABLATION = ["conv_hyst_sup", "conv_hyst", "conv_sup", "conv", "linear_hyst_sup", "linear_hyst", "linear_sup", "linear"]
 QUICK = ["data.train_days=16", "data.eval_days=4", "replay.demo_days=4", "collect.days_per_iteration=4",
          "train.iterations=3", "train.warmup_iterations=1", "train.updates_per_iteration=2", "train.eval_every=3",
          "replay.batch_days=8", "model.actor_hidden=[16,16]", "model.critic_hidden=[16]"]  # fmt: skip
@@ -89,7 +81,7 @@ def main() -> None:
             if args.only in (None, "scaling"):
                 jobs += [("scaling", f"n{n}", [f"n_homes={n}"], seed) for n in args.homes for seed in args.seeds]
             if args.only in (None, "ablation"):
-                jobs += [("ablation", name, ["n_homes=10", *o], seed) for name, o in ABLATION.items()
+                jobs += [("ablation", name, ["n_homes=10", f"ablation={name}"], seed) for name in ABLATION
                          for seed in args.seeds]  # fmt: skip
         header = (f"{'group':9s} {'run':16s} {'seed':>4s} {'homes':>5s} {'saving':>8s} {'optimum':>8s} {'frac':>6s} "
                   f"{'frac(cm)':>8s} {'train s':>8s}")  # fmt: skip

@@ -5,6 +5,7 @@ defaults:
   - system: default
   - data: generator
   - _self_
+  - ablation: none            # a named preset of the ablation (configs/ablation/); applied over the values below
 
 n_homes: 10
 seed: 0
@@ -47,7 +48,8 @@ collect:
   exploration_sigma: 0.1
 
 replay:
-  capacity: 4096              # exploration transitions kept
+  capacity: 4096              # exploration transitions (days) kept, at most ...
+  capacity_home_days: 200000  # ... this many home-days (memory is allocated up front)
   batch_days: 64              # days per batch (at most) ...
   batch_home_days: 2048       # ... and at most this many home-days: large fleets sample fewer days (>= min_days)
   demo_days: 64               # training days solved by the optimiser for demonstrations (0 = none), at most ...
@@ -57,11 +59,11 @@ replay:
   demo_anneal_updates: null   # decay the share linearly to 0 over this many updates (null = constant)
 
 train:
-  iterations: 150
+  iterations: 60
   updates_per_iteration: 16
   warmup_iterations: 2        # collect before the first update
-  eval_every: 25
-  checkpoint_every: 25
+  eval_every: 20
+  checkpoint_every: 20
   stop_after_iterations: null # stop early (as if killed) after this many iterations; for tests of resume
 
 resume: null                  # a run folder (or checkpoint file) to continue
@@ -71,5 +73,8 @@ results_file: results.json
 hydra:
   run:
     dir: outputs/facmac/${now:%Y-%m-%d_%H-%M-%S}_${algo.loss}_n${n_homes}_seed${seed}
+  sweep:
+    dir: multirun/facmac/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
   job:
     chdir: false

@@ -104,7 +104,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         )
         demos = transitions(demo_env, PlanPolicy(plans.to(cfg.device), cfg.mode), steps)
     replay = DemoMixReplay(
-        cfg.replay.capacity,
+        fleet_days(params.n_homes, cfg.replay.capacity, cfg.replay.capacity_home_days, cfg.replay.min_days),
         demos,
         cfg.replay.demo_fraction,
         cfg.replay.demo_anneal_updates,

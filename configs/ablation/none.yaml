@@ -1,0 +1,2 @@
+# @package _global_
+# No ablation: the defaults of configs/facmac.yaml (conv actor, hysteresis, supervised loss).

@@ -1,0 +1,111 @@
+"""Collect the results JSON of many runs into one table (pandas) and summarise them per method and fleet size."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+RESULTS_NAME = "results.json"
+
+
+def method_name(config: dict) -> str:
+    """``facmac`` / ``maddpg`` / ``iddpg`` for the actor-critic trainer, ``iql`` / ``oiq`` / ``omq`` for tabular."""
+    if "algo" in config:
+        return config["algo"]["loss"]
+    return config["method"]
+
+
+def load_runs(folders: list[str | os.PathLike]) -> pd.DataFrame:
+    """One row per run found (recursively) under ``folders``: method, fleet size, seed, savings, fraction, time."""
+    rows = []
+    for folder in folders:
+        for path in sorted(Path(folder).rglob(RESULTS_NAME)):
+            blob = json.loads(path.read_text())
+            if "report" not in blob:
+                continue
+            config, report = blob["config"], blob["report"]
+            ablation = config.get("ablation") if isinstance(config.get("ablation"), str) else None
+            rows.append(
+                {
+                    "method": method_name(config),
+                    "ablation": ablation or _ablation_from_config(config),
+                    "n_homes": report["n_homes"],
+                    "seed": config["seed"],
+                    "eval_days": report["n_days"],
+                    "savings": report["savings_gbp_per_home_month"]["total"],
+                    "savings_pct": report["savings_pct_of_baseline"],
+                    "savings_vs_comfort": report["savings_vs_comfort_matched_gbp_per_home_month"]["total"],
+                    "optimum_savings": report.get("optimum_savings_gbp_per_home_month", {}).get("total", math.nan),
+                    "fraction_of_optimum": _nan(report.get("fraction_of_optimum")),
+                    "fraction_vs_comfort": _nan(report.get("fraction_of_optimum_vs_comfort_matched")),
+                    "bill": report["savings_gbp_per_home_month"]["bill"],
+                    "emissions": report["savings_gbp_per_home_month"]["emissions"],
+                    "battery_depreciation": report["savings_gbp_per_home_month"]["battery_depreciation"],
+                    "distribution": report["savings_gbp_per_home_month"]["distribution"],
+                    "train_s": blob["train_wall_clock_s"],
+                    "run_dir": str(path.parent),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def _nan(x):
+    return math.nan if x is None else x
+
+
+def _ablation_from_config(config: dict) -> str | None:
+    """Name of the ablation preset a FACMAC config matches (``None`` for the tabular methods)."""
+    if "algo" not in config:
+        return None
+    name = config["model"]["actor"]
+    if config["algo"]["hysteresis_beta"] is not None:
+        name += "_hyst"
+    if config["algo"]["supervised_coef"] > 0 and config["replay"]["demo_days"] > 0:
+        name += "_sup"
+    return name
+
+
+def summarise(runs: pd.DataFrame, by: tuple[str, ...] = ("method", "n_homes")) -> pd.DataFrame:
+    """Median and p25-p75 of savings, fraction of the optimum and training time per group (and the seed count)."""
+
+    def q(p):
+        return lambda x: float(np.nanpercentile(x, p)) if len(x) else math.nan
+
+    metrics = ["savings", "savings_vs_comfort", "fraction_of_optimum", "fraction_vs_comfort", "optimum_savings",
+               "train_s"]  # fmt: skip
+    agg = {m: [("median", "median"), ("p25", q(25)), ("p75", q(75))] for m in metrics}
+    grouped = runs.groupby(list(by)).agg({m: [f for _, f in agg[m]] for m in metrics})
+    grouped.columns = [f"{m}_{name}" for m in metrics for name, _ in agg[m]]
+    grouped["seeds"] = runs.groupby(list(by)).size()
+    return grouped.reset_index()
+
+
+def growth_exponent(n_homes: np.ndarray, seconds: np.ndarray) -> float:
+    """Least-squares slope of log(time) on log(n): time ~ n^b."""
+    n_homes, seconds = np.asarray(n_homes, dtype=float), np.asarray(seconds, dtype=float)
+    keep = (n_homes > 0) & (seconds > 0)
+    if keep.sum() < 2:
+        return math.nan
+    return float(np.polyfit(np.log(n_homes[keep]), np.log(seconds[keep]), 1)[0])
+
+
+def markdown_table(frame: pd.DataFrame, columns: dict[str, str], digits: int = 2) -> str:
+    """A GitHub markdown table of ``frame``'s ``columns`` (name -> header)."""
+    header = "| " + " | ".join(columns.values()) + " |"
+    rule = "|" + "|".join("---" for _ in columns) + "|"
+    lines = [header, rule]
+    for _, row in frame.iterrows():
+        cells = []
+        for key in columns:
+            value = row[key]
+            if isinstance(value, float):
+                cells.append("-" if math.isnan(value) else f"{value:.{digits}f}")
+            else:
+                cells.append(str(value))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
