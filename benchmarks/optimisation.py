@@ -24,6 +24,7 @@ from pathlib import Path
 import cvxpy as cp
 import numpy as np
 
+from local_flex.evaluation.results import growth_exponent as log_log_slope
 from local_flex.io import atomic_write_json
 from local_flex.optim.data import day_data, float64_tables, one_day, problem_structure
 from local_flex.optim.problem import DayProblem
@@ -90,11 +91,15 @@ def time_size(n_homes: int, n_days: int, config: str, seed: int) -> dict:
 
 
 def growth_exponent(rows: list[dict], key: str, min_homes: int) -> float | None:
+    """Log-log slope over the sizes >= ``min_homes``; ``None`` with fewer than two sizes."""
     pts = [(r["homes"], r[key]) for r in rows if r["homes"] >= min_homes]
     if len(pts) < 2:
         return None
-    x, y = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
-    return float(np.polyfit(x, y, 1)[0])
+    return log_log_slope(np.array([p[0] for p in pts]), np.array([p[1] for p in pts]))
+
+
+def _exp(b: float | None) -> str:
+    return "n/a" if b is None else f"{b:.2f}"
 
 
 def main() -> None:
@@ -145,10 +150,10 @@ def main() -> None:
         }
         s = summary[config]
         print(
-            f"{config}: solve time ~ n^{s['growth_exponent_solve_n_ge_10'] or float('nan'):.2f} (n >= 10), "
-            f"n^{s['growth_exponent_solve_n_ge_30'] or float('nan'):.2f} (n >= 30), "
-            f"n^{s['growth_exponent_solve_all_n'] or float('nan'):.2f} (all n); compile ~ "
-            f"n^{s['growth_exponent_compile_n_ge_10'] or float('nan'):.2f}; targets: "
+            f"{config}: solve time ~ n^{_exp(s['growth_exponent_solve_n_ge_10'])} (n >= 10), "
+            f"n^{_exp(s['growth_exponent_solve_n_ge_30'])} (n >= 30), "
+            f"n^{_exp(s['growth_exponent_solve_all_n'])} (all n); compile ~ "
+            f"n^{_exp(s['growth_exponent_compile_n_ge_10'])}; targets: "
             + ", ".join(
                 f"n={n}: {v['solve_s']:.3f} s <= {v['target_s']} s {'ok' if v['met'] else 'MISSED'}"
                 for n, v in s["targets"].items()

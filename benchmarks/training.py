@@ -21,45 +21,38 @@ import time
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
 
 from local_flex.io import atomic_write_json
-from trainers.facmac import train
+from local_flex.training.runs import run_trainer, summary_row
 
-CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
 TARGET_FRACTION = 0.8
 TARGET_WALL_CLOCK_S = 15 * 60
 # The ablation presets of configs/ablation/ (conv/linear x hysteresis on/off x supervised loss on/off).
 ABLATION = ["conv_hyst_sup", "conv_hyst", "conv_sup", "conv", "linear_hyst_sup", "linear_hyst", "linear_sup", "linear"]
-QUICK = ["data.train_days=16", "data.eval_days=4", "replay.demo_days=4", "collect.days_per_iteration=4",
-         "train.iterations=3", "train.warmup_iterations=1", "train.updates_per_iteration=2", "train.eval_every=3",
-         "replay.batch_days=8", "model.actor_hidden=[16,16]", "model.critic_hidden=[16]"]  # fmt: skip
+QUICK = [
+    "data.train_days=16",
+    "data.eval_days=4",
+    "replay.demo_days=4",
+    "collect.days_per_iteration=4",
+    "train.iterations=3",
+    "train.warmup_iterations=1",
+    "train.updates_per_iteration=2",
+    "train.eval_every=3",
+    "replay.batch_days=8",
+    "model.actor_hidden=[16,16]",
+    "model.critic_hidden=[16]",
+]
 
 
 def run(overrides: list[str], workdir: Path, name: str) -> dict:
-    with initialize_config_dir(config_dir=CONFIGS, version_base=None):
-        cfg = compose("facmac", overrides=[f"cache_dir={workdir / 'cache'}", *overrides])
-    run_dir = workdir / name
-    run_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    results = train(cfg, run_dir)
-    report = results["report"]
+    results = run_trainer("facmac", [f"cache_dir={workdir / 'cache'}", *overrides], workdir / name)
     return {
         "name": name,
         "overrides": overrides,
-        "n_homes": report["n_homes"],
-        "eval_days": report["n_days"],
-        "savings_gbp_per_home_month": report["savings_gbp_per_home_month"]["total"],
-        "savings_vs_comfort_matched_gbp_per_home_month": report["savings_vs_comfort_matched_gbp_per_home_month"][
-            "total"
-        ],
-        "optimum_savings_gbp_per_home_month": report["optimum_savings_gbp_per_home_month"]["total"],
-        "fraction_of_optimum": report["fraction_of_optimum"],
-        "fraction_of_optimum_vs_comfort_matched": report["fraction_of_optimum_vs_comfort_matched"],
-        "breakdown_gbp_per_home_month": report["savings_gbp_per_home_month"],
-        "train_wall_clock_s": results["train_wall_clock_s"],
-        "total_wall_clock_s": time.perf_counter() - start,
+        **summary_row(results),
         "history": results["history"],
+        "total_wall_clock_s": time.perf_counter() - start,
     }
 
 
@@ -81,20 +74,27 @@ def main() -> None:
             if args.only in (None, "scaling"):
                 jobs += [("scaling", f"n{n}", [f"n_homes={n}"], seed) for n in args.homes for seed in args.seeds]
             if args.only in (None, "ablation"):
-                jobs += [("ablation", name, ["n_homes=10", f"ablation={name}"], seed) for name in ABLATION
-                         for seed in args.seeds]  # fmt: skip
-        header = (f"{'group':9s} {'run':16s} {'seed':>4s} {'homes':>5s} {'saving':>8s} {'optimum':>8s} {'frac':>6s} "
-                  f"{'frac(cm)':>8s} {'train s':>8s}")  # fmt: skip
+                jobs += [
+                    ("ablation", name, ["n_homes=10", f"ablation={name}"], seed)
+                    for name in ABLATION
+                    for seed in args.seeds
+                ]
+        header = (
+            f"{'group':9s} {'run':16s} {'seed':>4s} {'homes':>5s} {'saving':>8s} {'optimum':>8s} {'frac':>6s} "
+            f"{'frac(cm)':>8s} {'train s':>8s}"
+        )
         print(header)
         print("-" * len(header))
         for group, name, overrides, seed in jobs:
             row = run([*overrides, f"seed={seed}"], workdir, f"{group}_{name}_seed{seed}")
             row.update(group=group, seed=seed)
             rows.append(row)
-            print(f"{group:9s} {name:16s} {seed:4d} {row['n_homes']:5d} {row['savings_gbp_per_home_month']:8.2f} "
-                  f"{row['optimum_savings_gbp_per_home_month']:8.2f} {row['fraction_of_optimum']:6.3f} "
-                  f"{row['fraction_of_optimum_vs_comfort_matched']:8.3f} {row['train_wall_clock_s']:8.0f}",
-                  flush=True)  # fmt: skip
+            print(
+                f"{group:9s} {name:16s} {seed:4d} {row['n_homes']:5d} {row['savings_gbp_per_home_month']:8.2f} "
+                f"{row['optimum_savings_gbp_per_home_month']:8.2f} {row['fraction_of_optimum']:6.3f} "
+                f"{row['fraction_of_optimum_vs_comfort_matched']:8.3f} {row['train_wall_clock_s']:8.0f}",
+                flush=True,
+            )
     summary = {}
     for row in rows:
         summary.setdefault(f"{row['group']}/{row['name']}", []).append(row)

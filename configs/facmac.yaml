@@ -75,6 +75,6 @@ hydra:
     dir: outputs/facmac/${now:%Y-%m-%d_%H-%M-%S}_${algo.loss}_n${n_homes}_seed${seed}
   sweep:
     dir: multirun/facmac/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+    subdir: ${hydra.job.num}_${algo.loss}_n${n_homes}_seed${seed}
   job:
     chdir: false

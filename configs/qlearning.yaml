@@ -33,6 +33,6 @@ hydra:
     dir: outputs/qlearning/${now:%Y-%m-%d_%H-%M-%S}_${method}_n${n_homes}_seed${seed}
   sweep:
     dir: multirun/qlearning/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+    subdir: ${hydra.job.num}_${method}_n${n_homes}_seed${seed}
   job:
     chdir: false

@@ -16,7 +16,6 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from tensordict.nn import TensorDictSequential
 from torchrl.envs import TransformedEnv
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm import tqdm
 
 from local_flex.envs import FlexEnv
@@ -43,6 +42,7 @@ from local_flex.training.setup import (
     demonstration_plans,
     fleet_days,
     observation_config,
+    progress_postfix,
     system_params,
     transitions,
 )
@@ -70,6 +70,9 @@ def make_env(days, params, cfg, observation, reward_baseline, batch_size, sampli
 
 def train(cfg: DictConfig, run_dir: Path) -> dict:
     start = time.perf_counter()
+    # Subnormal floats (e.g. Adam moments of inputs that are always zero) slow CPU arithmetic by orders of
+    # magnitude; flushing them to zero changes no result that matters.
+    torch.set_flush_denormal(True)
     torch.manual_seed(cfg.seed)
     params = system_params(OmegaConf.to_container(cfg.system, resolve=True), cfg.n_homes)
     observation = observation_config(OmegaConf.to_container(cfg.observation, resolve=True))
@@ -111,9 +114,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         seed=cfg.seed + 2,
         device=cfg.device,
     )
-    eval_start = time.perf_counter()
     evaluation = EvaluationContext.build(eval_days, params, cfg.mode, observation, with_optimum=True, device=cfg.device)
-    eval_seconds = time.perf_counter() - eval_start  # evaluation is not training: its time is kept apart
 
     first, elapsed_before, history = 0, 0.0, []
     checkpoint = latest_checkpoint(run_dir / "checkpoints") if cfg.resume else None
@@ -136,12 +137,13 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             "env_sampler": base_env.sampler_state(),
             "torch_rng": torch.get_rng_state(),
             "iteration": iteration,
-            "elapsed_s": elapsed_before + time.perf_counter() - start - eval_seconds,
+            "elapsed_s": elapsed_before + time.perf_counter() - start - evaluation.seconds,
             "history": history,
             "actor": actor.state_dict(),
         }
         save_checkpoint(run_dir / "checkpoints", f"iteration_{iteration:06d}", state)
 
+    report = None
     bar = tqdm(
         range(first, cfg.train.iterations), initial=first, total=cfg.train.iterations, desc="facmac", dynamic_ncols=True
     )
@@ -163,13 +165,10 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             metrics["time/update_s"] = time.perf_counter() - update_start
         done = iteration + 1
         if done % cfg.train.eval_every == 0 or done == cfg.train.iterations:
-            eval_start = time.perf_counter()
-            report = evaluation.evaluate(actor)
-            eval_seconds += time.perf_counter() - eval_start
-            savings, fraction = report.savings()["total"], report.fraction_of_optimum()
-            history.append({"iteration": done, "savings_gbp_per_home_month": savings, "fraction_of_optimum": fraction})
-            metrics.update({"eval/savings_gbp_per_home_month": savings, "eval/fraction_of_optimum": fraction or 0.0})
-            bar.set_postfix(savings=f"{savings:.2f}", optimum=f"{100 * (fraction or 0):.0f}%")
+            report, eval_metrics, entry = evaluation.track(actor, done, name=algo.loss)
+            history.append(entry)
+            metrics.update(eval_metrics)
+            bar.set_postfix(progress_postfix(entry))
         logger.log(done, metrics)
         if done % cfg.train.checkpoint_every == 0 or done == cfg.train.iterations:
             save(done)
@@ -178,9 +177,9 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             return {"stopped_at": done}
     logger.close()
 
-    wall_clock = elapsed_before + time.perf_counter() - start - eval_seconds
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
+    if report is None:  # resumed after the last iteration
         report = evaluation.evaluate(actor, name=algo.loss)
+    wall_clock = elapsed_before + time.perf_counter() - start - evaluation.seconds
     print(report.table())
     obs = base_env.observations
     spec = ActorSpec(

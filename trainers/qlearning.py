@@ -23,7 +23,7 @@ from local_flex.tabular import QTables, TabularPolicy
 from local_flex.tabular.learn import OptimumLevels, QLearningConfig, run_day
 from local_flex.tabular.policy import N_COST_BINS, STATE_FEATURE
 from local_flex.training.logger import MetricLogger
-from local_flex.training.setup import EvaluationContext, fleet_days, system_params
+from local_flex.training.setup import EvaluationContext, fleet_days, progress_postfix, system_params
 
 log = logging.getLogger(__name__)
 OBSERVATION = ObservationConfig(forecast=("grid_cost",), local=(STATE_FEATURE,))
@@ -50,18 +50,29 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         train_days = train_days[:n_days]
         solution = solve_days(train_days, params)
         optimum = OptimumLevels(solution.get(("trajectory", "homes")), config.n_levels)
-    env = FlexEnv(train_days, params, mode="hourly", batch_size=min(cfg.days_per_iteration, train_days.batch_size[0]),
-                  day_sampling="random", observation=OBSERVATION, log_info=config.method == "omq", seed=cfg.seed,
-                  device=cfg.device)  # fmt: skip
+    env = FlexEnv(
+        train_days,
+        params,
+        mode="hourly",
+        batch_size=min(cfg.days_per_iteration, train_days.batch_size[0]),
+        day_sampling="random",
+        observation=OBSERVATION,
+        log_info=config.method == "omq",
+        seed=cfg.seed,
+        device=cfg.device,
+    )
     tables = QTables(params.n_homes, N_COST_BINS, config.n_levels, device=cfg.device)
-    policy = TabularPolicy(tables, params, env.observations.local_names.index(STATE_FEATURE),
-                           generator=torch.Generator().manual_seed(cfg.seed + 1)).to(cfg.device)  # fmt: skip
+    policy = TabularPolicy(
+        tables,
+        params,
+        env.observations.local_names.index(STATE_FEATURE),
+        generator=torch.Generator().manual_seed(cfg.seed + 1),
+    ).to(cfg.device)
 
-    eval_start = time.perf_counter()
     evaluation = EvaluationContext.build(eval_days, params, "hourly", OBSERVATION, with_optimum=True, device=cfg.device)
-    eval_seconds = time.perf_counter() - eval_start
     logger = MetricLogger(run_dir)
     history = []
+    report = None
     bar = tqdm(range(cfg.iterations), desc=config.method, dynamic_ncols=True)
     for iteration in bar:
         progress = iteration / max(cfg.iterations - 1, 1)
@@ -70,20 +81,24 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         done = iteration + 1
         logged = {f"train/{k}": v for k, v in metrics.items()}
         if done % cfg.eval_every == 0 or done == cfg.iterations:
-            eval_start = time.perf_counter()
-            report = evaluation.evaluate(policy)
-            eval_seconds += time.perf_counter() - eval_start
-            savings, fraction = report.savings()["total"], report.fraction_of_optimum()
-            history.append({"iteration": done, "savings_gbp_per_home_month": savings, "fraction_of_optimum": fraction})
-            logged.update({"eval/savings_gbp_per_home_month": savings, "eval/fraction_of_optimum": fraction or 0.0})
-            bar.set_postfix(savings=f"{savings:.2f}", optimum=f"{100 * (fraction or 0):.0f}%")
+            report, eval_metrics, entry = evaluation.track(policy, done, name=config.method)
+            history.append(entry)
+            logged.update(eval_metrics)
+            bar.set_postfix(progress_postfix(entry))
         logger.log(done, logged)
     logger.close()
-    wall_clock = time.perf_counter() - start - eval_seconds
+    if report is None:  # resumed after the last iteration
+        report = evaluation.evaluate(policy, name=config.method)
+    wall_clock = time.perf_counter() - start - evaluation.seconds
     print(report.table())
     atomic_torch_save(run_dir / "qtables.pt", {"q": tables.q.cpu(), **tables_meta(cfg)})
-    results = {"config": OmegaConf.to_container(cfg, resolve=True), "report": report.to_dict(),
-               "train_wall_clock_s": wall_clock, "history": history, "run_dir": str(run_dir)}  # fmt: skip
+    results = {
+        "config": OmegaConf.to_container(cfg, resolve=True),
+        "report": report.to_dict(),
+        "train_wall_clock_s": wall_clock,
+        "history": history,
+        "run_dir": str(run_dir),
+    }
     atomic_write_json(run_dir / cfg.results_file, results)
     return results
 

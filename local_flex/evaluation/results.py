@@ -76,8 +76,14 @@ def summarise(runs: pd.DataFrame, by: tuple[str, ...] = ("method", "n_homes")) -
     def q(p):
         return lambda x: float(np.nanpercentile(x, p)) if len(x) else math.nan
 
-    metrics = ["savings", "savings_vs_comfort", "fraction_of_optimum", "fraction_vs_comfort", "optimum_savings",
-               "train_s"]  # fmt: skip
+    metrics = [
+        "savings",
+        "savings_vs_comfort",
+        "fraction_of_optimum",
+        "fraction_vs_comfort",
+        "optimum_savings",
+        "train_s",
+    ]
     agg = {m: [("median", "median"), ("p25", q(25)), ("p75", q(75))] for m in metrics}
     grouped = runs.groupby(list(by)).agg({m: [f for _, f in agg[m]] for m in metrics})
     grouped.columns = [f"{m}_{name}" for m in metrics for name, _ in agg[m]]

@@ -56,9 +56,14 @@ def breakpoints(
     plugged_k = plugged.unsqueeze(-1).expand_as(delta)
     b_in, b_out = ev.battery_flows(delta, plugged_k)
     p = home_net_import(
-        base_import_kwh.unsqueeze(-1) + flex, heat, b_in, b_out, torch.zeros_like(delta),
-        eta_charge.unsqueeze(-1), eta_discharge.unsqueeze(-1),
-    )  # fmt: skip
+        base_import_kwh.unsqueeze(-1) + flex,
+        heat,
+        b_in,
+        b_out,
+        torch.zeros_like(delta),
+        eta_charge.unsqueeze(-1),
+        eta_discharge.unsqueeze(-1),
+    )
     # Rounding can break the order by ~1e-16; the order is what the interpolation needs.
     return AggregatedDecisions(delta, heat, flex), torch.cummax(p, -1).values
 
@@ -91,8 +96,9 @@ def mu_from_decisions(
 ) -> torch.Tensor:
     """The ``mu`` whose net import equals these decisions' (clamped to [0, 1]; 0 where the range is empty)."""
     b_in, b_out = ev.battery_flows(ev_delta_kwh, plugged)
-    p = home_net_import(base_import_kwh + flex_served_kwh, heat_kwh, b_in, b_out, torch.zeros_like(b_in),
-                        eta_charge, eta_discharge)  # fmt: skip
+    p = home_net_import(
+        base_import_kwh + flex_served_kwh, heat_kwh, b_in, b_out, torch.zeros_like(b_in), eta_charge, eta_discharge
+    )
     span = net_import[..., -1] - net_import[..., 0]
     mu = (p - net_import[..., 0]) / span.clamp(min=1e-12)
     return torch.where(span > 1e-12, mu.clamp(0.0, 1.0), torch.zeros_like(mu))

@@ -74,12 +74,20 @@ class OptimumLevels:
         window = tensordict.get(("agents", "window"))
         _, net_import = mu_breakpoints(tensordict, eta_charge, eta_discharge)
         dtype = net_import.dtype
-        at = {k: v[day].gather(-1, step.view(-1, 1, 1).expand(-1, v.shape[1], 1)).squeeze(-1).to(dtype)
-              for k, v in self.decisions.items()}  # fmt: skip
+        at = {
+            k: v[day].gather(-1, step.view(-1, 1, 1).expand(-1, v.shape[1], 1)).squeeze(-1).to(dtype)
+            for k, v in self.decisions.items()
+        }
         mu = aggregate.mu_from_decisions(
-            at["ev_delta_kwh"], at["heat_kwh"], at["flex_served_kwh"], window.get("base_import_kwh"),
-            window.get("ev_plugged"), eta_charge.to(dtype), eta_discharge.to(dtype), net_import,
-        )  # fmt: skip
+            at["ev_delta_kwh"],
+            at["heat_kwh"],
+            at["flex_served_kwh"],
+            window.get("base_import_kwh"),
+            window.get("ev_plugged"),
+            eta_charge.to(dtype),
+            eta_discharge.to(dtype),
+            net_import,
+        )
         return (mu * (self.n_levels - 1)).round().long()
 
 
@@ -110,8 +118,10 @@ def run_day(
         else:
             level = optimum.levels(td, eta_c, eta_d).clamp(0, config.n_levels - 1)
             mu = level.to(eta_c.dtype) / (config.n_levels - 1)
-            td.set(("agents", "action"), action_for_mu(td, mu, eta_c, eta_d).to(td.get(("agents", "observation",
-                                                                                     "local")).dtype))  # fmt: skip
+            td.set(
+                ("agents", "action"),
+                action_for_mu(td, mu, eta_c, eta_d).to(td.get(("agents", "observation", "local")).dtype),
+            )
         out = env.step(td)
         nxt = out.get("next")
         if config.method == "omq":

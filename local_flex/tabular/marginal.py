@@ -37,7 +37,8 @@ def marginal_rewards(env: FlexEnv, acted: TensorDictBase, default_action: torch.
     rows = env.tables.system_rows(day, step)
     price, carbon = rows[:, 0:1], rows[:, 1:2]
     bill, emissions = grid_cost(g_alt, price, carbon, env.params.grid.eps_grid_per_kwh)
-    others = {k: system.get(k).unsqueeze(-1) - homes.get(k) + homes_d.get(k) for k in ("distribution_gbp",
-                                                                                      "storage_gbp")}  # fmt: skip
+    others = {
+        k: system.get(k).unsqueeze(-1) - homes.get(k) + homes_d.get(k) for k in ("distribution_gbp", "storage_gbp")
+    }
     cost_alt = bill + emissions + others["distribution_gbp"] + others["storage_gbp"]
     return actual.get("reward") + cost_alt  # r_actual - r_alt = -cost_actual + cost_alt

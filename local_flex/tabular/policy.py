@@ -27,10 +27,17 @@ def state_index(tensordict: TensorDictBase, feature_index: int, n_bins: int = N_
 def mu_breakpoints(tensordict: TensorDictBase, eta_charge: torch.Tensor, eta_discharge: torch.Tensor):
     w = tensordict.get(WINDOW)
     return aggregate.breakpoints(
-        w.get("ev_delta_min_kwh"), w.get("ev_delta_max_kwh"), w.get("heat_min_kwh"), w.get("heat_max_kwh"),
-        w.get("flex_min_kwh"), w.get("flex_max_kwh"), w.get("base_import_kwh"), w.get("ev_plugged"),
-        eta_charge.to(w.get("heat_min_kwh")), eta_discharge.to(w.get("heat_min_kwh")),
-    )  # fmt: skip
+        w.get("ev_delta_min_kwh"),
+        w.get("ev_delta_max_kwh"),
+        w.get("heat_min_kwh"),
+        w.get("heat_max_kwh"),
+        w.get("flex_min_kwh"),
+        w.get("flex_max_kwh"),
+        w.get("base_import_kwh"),
+        w.get("ev_plugged"),
+        eta_charge.to(w.get("heat_min_kwh")),
+        eta_discharge.to(w.get("heat_min_kwh")),
+    )
 
 
 def action_for_mu(tensordict: TensorDictBase, mu: torch.Tensor, eta_charge, eta_discharge) -> torch.Tensor:
@@ -62,8 +69,14 @@ class TabularPolicy(TensorDictModuleBase):
     in_keys = [("agents", "observation", "local"), WINDOW]
     out_keys = [("agents", "action"), LEVEL]
 
-    def __init__(self, tables: QTables, params: SystemParams, feature_index: int, epsilon: float = 0.1,
-                 generator: torch.Generator | None = None):  # fmt: skip
+    def __init__(
+        self,
+        tables: QTables,
+        params: SystemParams,
+        feature_index: int,
+        epsilon: float = 0.1,
+        generator: torch.Generator | None = None,
+    ):
         super().__init__()
         self.tables, self.feature_index, self.epsilon = tables, feature_index, epsilon
         self.generator = generator if generator is not None else torch.Generator().manual_seed(0)
@@ -76,7 +89,11 @@ class TabularPolicy(TensorDictModuleBase):
         explore = exploration_type() in (ExplorationType.RANDOM, None)
         level = self.tables.act(state, self.epsilon if explore else 0.0, self.generator)
         mu = level.to(self.eta_charge.dtype) / (self.tables.n_levels - 1)
-        tensordict.set(("agents", "action"), action_for_mu(tensordict, mu, self.eta_charge, self.eta_discharge)
-                       .to(tensordict.get(("agents", "observation", "local")).dtype))  # fmt: skip
+        tensordict.set(
+            ("agents", "action"),
+            action_for_mu(tensordict, mu, self.eta_charge, self.eta_discharge).to(
+                tensordict.get(("agents", "observation", "local")).dtype
+            ),
+        )
         tensordict.set(LEVEL, level)
         return tensordict

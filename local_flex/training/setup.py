@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -103,17 +104,22 @@ class EvaluationContext:
     baselines: tuple[CostSummary, CostSummary]
     optimum: CostSummary | None
     device: Any = "cpu"
+    seconds: float = 0.0
+    """Wall-clock spent on evaluation (building included): training time excludes it."""
 
     @classmethod
     def build(
         cls, days, params, mode, observation, *, with_optimum: bool, cache_dir: str | Path | None = None, device="cpu"
     ) -> EvaluationContext:
+        start = time.perf_counter()
         baselines = baseline_summaries(days, params, device=device)
         optimum = optimum_summary(days, params) if with_optimum else None
-        return cls(days, params, mode, observation, baselines, optimum, device)
+        return cls(days, params, mode, observation, baselines, optimum, device, time.perf_counter() - start)
 
     def evaluate(self, policy, name: str = "method") -> EvaluationReport:
-        return evaluate_policy(
+        """Deterministic evaluation of ``policy`` on the held-out days (its time is added to ``seconds``)."""
+        start = time.perf_counter()
+        report = evaluate_policy(
             policy,
             self.days,
             self.params,
@@ -124,6 +130,23 @@ class EvaluationContext:
             name=name,
             device=self.device,
         )
+        self.seconds += time.perf_counter() - start
+        return report
+
+    def track(self, policy, iteration: int, name: str = "method") -> tuple[EvaluationReport, dict[str, float], dict]:
+        """An evaluation during training: the report, the ``eval/`` metrics to log and the history entry."""
+        report = self.evaluate(policy, name=name)
+        savings, fraction = report.savings()["total"], report.fraction_of_optimum()
+        entry = {"iteration": iteration, "savings_gbp_per_home_month": savings, "fraction_of_optimum": fraction}
+        return report, {"eval/savings_gbp_per_home_month": savings, "eval/fraction_of_optimum": fraction or 0.0}, entry
+
+
+def progress_postfix(entry: dict[str, Any]) -> dict[str, str]:
+    """The progress bar's summary of the latest evaluation."""
+    return {
+        "savings": f"{entry['savings_gbp_per_home_month']:.2f}",
+        "optimum": f"{100 * (entry['fraction_of_optimum'] or 0):.0f}%",
+    }
 
 
 def demonstration_plans(days: TensorDictBase, params: SystemParams, *, cache_dir: str | Path, n_workers: int = 1):

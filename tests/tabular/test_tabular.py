@@ -56,8 +56,9 @@ def test_every_mu_is_feasible_and_its_net_import_is_linear_in_mu(mu):
     ).all()
     assert (d.heat_kwh >= w["heat_min_kwh"] - 1e-9).all() and (d.heat_kwh <= w["heat_max_kwh"] + 1e-9).all()
     assert (d.flex_served_kwh >= w["flex_min_kwh"] - 1e-9).all()
-    back = aggregate.mu_from_decisions(d.ev_delta_kwh, d.heat_kwh, d.flex_served_kwh, w["base_import_kwh"],
-                                       w["ev_plugged"], eta_c, eta_d, p)  # fmt: skip
+    back = aggregate.mu_from_decisions(
+        d.ev_delta_kwh, d.heat_kwh, d.flex_served_kwh, w["base_import_kwh"], w["ev_plugged"], eta_c, eta_d, p
+    )
     span = p[..., -1] - p[..., 0]
     torch.testing.assert_close(back[span > 1e-9], torch.full_like(back[span > 1e-9], mu), atol=1e-9, rtol=0)
     # Through the environment the action reproduces the decisions.
@@ -92,8 +93,13 @@ def test_q_update_averages_cells_and_hysteresis_damps_negative_errors():
     assert float(tables.q[0, 0, 1]) == pytest.approx(0.5 * 3.0)  # two days hit the same cell: mean TD error 3
     assert float(tables.q[1, 1, 1]) == pytest.approx(-0.5) and float(tables.q[1, 2, 3]) == pytest.approx(2.5)
     optimistic = QTables(n_homes=1, n_states=1, n_levels=1)
-    optimistic.update(torch.zeros(1, 1, dtype=torch.long), torch.zeros(1, 1, dtype=torch.long),
-                      torch.tensor([[-1.0]], dtype=F64), learning_rate=0.5, hysteresis_beta=0.1)  # fmt: skip
+    optimistic.update(
+        torch.zeros(1, 1, dtype=torch.long),
+        torch.zeros(1, 1, dtype=torch.long),
+        torch.tensor([[-1.0]], dtype=F64),
+        learning_rate=0.5,
+        hysteresis_beta=0.1,
+    )
     assert float(optimistic.q[0, 0, 0]) == pytest.approx(-0.05)
 
 
@@ -119,9 +125,19 @@ def test_qlearning_trainer_runs_every_method(tmp_path, method):
 
     configs = str(Path(__file__).resolve().parents[2] / "configs")
     with initialize_config_dir(config_dir=configs, version_base=None):
-        cfg = compose("qlearning", overrides=[f"method={method}", "n_homes=3", "data.train_days=16", "data.eval_days=4",
-                                              "iterations=4", "eval_every=4", "days_per_iteration=4",
-                                              "optimum_days=8"])  # fmt: skip
+        cfg = compose(
+            "qlearning",
+            overrides=[
+                f"method={method}",
+                "n_homes=3",
+                "data.train_days=16",
+                "data.eval_days=4",
+                "iterations=4",
+                "eval_every=4",
+                "days_per_iteration=4",
+                "optimum_days=8",
+            ],
+        )
     results = train(cfg, tmp_path)
     assert results["report"]["n_homes"] == 3 and (tmp_path / "qtables.pt").exists()
     assert "fraction_of_optimum" in results["report"]

@@ -1,0 +1,135 @@
+"""Figures of the comparison (matplotlib, PNG): savings and training time against fleet size, an example day,
+and the ablation."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from local_flex.evaluation.results import growth_exponent  # noqa: E402
+
+METHOD_LABELS = {
+    "facmac": "FACMAC (factored critic)",
+    "maddpg": "MADDPG-style critic",
+    "iddpg": "independent DDPG",
+    "omq": "OMQ (optimisation-informed, marginal rewards)",
+    "oiq": "OIQ (optimisation-informed Q-learning)",
+    "iql": "IQL (independent Q-learning)",
+}
+
+
+def _label(method: str) -> str:
+    return METHOD_LABELS.get(method, method)
+
+
+def savings_vs_homes(summary: pd.DataFrame, path: Path) -> Path:
+    """(a) Median savings per home per month with p25-p75 bands, per method; the optimum dashed."""
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for method, group in summary.groupby("method"):
+        group = group.sort_values("n_homes")
+        ax.plot(group["n_homes"], group["savings_median"], marker="o", label=_label(method))
+        ax.fill_between(group["n_homes"], group["savings_p25"], group["savings_p75"], alpha=0.2)
+    best = summary.groupby("n_homes")["optimum_savings_median"].median().sort_index()
+    ax.plot(best.index, best.values, "k--", label="omniscient optimum")
+    ax.set_xscale("log")
+    ax.set_xlabel("number of homes")
+    ax.set_ylabel("savings vs inflexible baseline [GBP / home / month]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def time_vs_homes(summary: pd.DataFrame, path: Path, fit_from: int = 10) -> tuple[Path, dict[str, float]]:
+    """(b) Training wall-clock against fleet size (log-log), with the fitted growth exponent per method."""
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    exponents = {}
+    for method, group in summary.groupby("method"):
+        group = group.sort_values("n_homes")
+        fit = group[group["n_homes"] >= fit_from]
+        b = growth_exponent(fit["n_homes"].to_numpy(), fit["train_s_median"].to_numpy())
+        exponents[method] = b
+        ax.plot(group["n_homes"], group["train_s_median"], marker="o", label=f"{_label(method)}: ~n^{b:.2f}")
+        ax.fill_between(group["n_homes"], group["train_s_p25"], group["train_s_p75"], alpha=0.2)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("number of homes")
+    ax.set_ylabel("training wall-clock per run [s]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path), exponents
+
+
+def example_day(
+    traces: dict[str, dict[str, np.ndarray]],
+    grid_cost: np.ndarray,
+    price: np.ndarray,
+    carbon_cost: np.ndarray,
+    dt_h: float,
+    path: Path,
+    home: int = 0,
+) -> Path:
+    """(c) One day: the grid cost coefficient, one home's total consumption and its EV energy, per policy.
+
+    Args:
+        traces: policy name -> ``{"consumption_kwh": [n, T], "e_ev_kwh": [n, T + 1]}`` (household plus heating).
+        grid_cost, price, carbon_cost: the day's series ``[T]`` [GBP/kWh].
+        dt_h: step length.
+        path: where to write the PNG.
+        home: which home to show.
+    """
+    hours = np.arange(len(grid_cost)) * dt_h
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    axes[0].step(hours, price, where="post", label="import price")
+    axes[0].step(hours, carbon_cost, where="post", label="carbon x SCC")
+    axes[0].step(hours, grid_cost, where="post", color="k", label="grid cost coefficient C_g")
+    axes[0].set_ylabel("GBP / kWh")
+    axes[0].legend(fontsize=8)
+    for name, trace in traces.items():
+        axes[1].step(hours, trace["consumption_kwh"][home] / dt_h, where="post", label=name)
+        e = trace["e_ev_kwh"][home]
+        axes[2].plot(np.arange(len(e)) * dt_h, e, marker=".", label=name)
+    axes[1].set_ylabel(f"home {home}: consumption\n(household + heating) [kW]")
+    axes[2].set_ylabel(f"home {home}: EV energy [kWh]")
+    axes[2].set_xlabel("hour of the day")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    axes[1].legend(fontsize=8)
+    return _save(fig, path)
+
+
+def ablation(summary: pd.DataFrame, path: Path) -> Path:
+    """(d) Median savings (p25-p75 error bars) of the ablation presets at one fleet size."""
+    order = ["conv_hyst_sup", "conv_sup", "conv_hyst", "conv", "linear_hyst_sup", "linear_sup", "linear_hyst", "linear"]
+    summary = summary.set_index("ablation").reindex([o for o in order if o in set(summary["ablation"])])
+    fig, ax = plt.subplots(figsize=(7, 4))
+    median = summary["savings_median"].to_numpy()
+    err = np.vstack([median - summary["savings_p25"].to_numpy(), summary["savings_p75"].to_numpy() - median])
+    colors = ["tab:blue" if name.startswith("conv") else "tab:orange" for name in summary.index]
+    ax.bar(range(len(summary)), median, yerr=err, color=colors, capsize=3)
+    ax.set_xticks(range(len(summary)))
+    ax.set_xticklabels([n.replace("_", "\n+") for n in summary.index], fontsize=8)
+    ax.set_ylabel("savings [GBP / home / month]")
+    ax.axhline(0, color="k", lw=0.8)
+    ax.grid(True, axis="y", alpha=0.3)
+    if not math.isnan(summary["optimum_savings_median"].median()):
+        ax.axhline(summary["optimum_savings_median"].median(), color="k", ls="--", lw=1, label="optimum")
+        ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def _save(fig, path: Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
