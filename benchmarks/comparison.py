@@ -7,6 +7,7 @@ excludes the evaluations. Prints a table and writes JSON.
 
     python benchmarks/comparison.py              # 10, 30, 100 homes x 3 seeds (about 20 minutes on 2 cores)
     python benchmarks/comparison.py --quick      # seconds (CI)
+    python benchmarks/comparison.py --runs-dir multirun/comparison   # keep the run folders (for trainers.report)
 """
 
 from __future__ import annotations
@@ -54,11 +55,15 @@ def main() -> None:
     parser.add_argument("--homes", type=int, nargs="+", default=[10, 30, 100])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "comparison.json")
+    parser.add_argument(
+        "--runs-dir", type=Path, default=None, help="keep every run's folder (results.json) here; default: a temp dir"
+    )
     args = parser.parse_args()
     homes, seeds = ([3], [0]) if args.quick else (args.homes, args.seeds)
     rows = []
     print(f"{'homes':>5s} {'seed':>4s} {'method':>7s} {'saving':>8s} {'frac':>6s} {'train s':>8s}")
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as scratch:
+        tmp = args.runs_dir or Path(scratch)
         for n in homes:
             for seed in seeds:
                 for method, (trainer, overrides) in METHODS.items():

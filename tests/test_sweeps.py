@@ -50,6 +50,8 @@ def test_multirun_sweep_aggregates_into_table_figures_and_page(tmp_path):
     summary = summarise(runs)
     omq = summary[summary["method"] == "omq"].iloc[0]
     assert omq["seeds"] == 2 and omq["savings_p25"] <= omq["savings_median"] <= omq["savings_p75"]
+    for config in (tmp_path / "f").rglob("config.yaml"):  # the report needs only results.json, as from run_trainer
+        config.unlink()
     out = tmp_path / "docs"
     subprocess.run(
         [
@@ -67,6 +69,8 @@ def test_multirun_sweep_aggregates_into_table_figures_and_page(tmp_path):
             "2",
             "--commands",
             "python -m trainers.qlearning -m ...",
+            "--notes",
+            "Ran two at a time.",
         ],
         check=True,
         cwd=ROOT,
@@ -76,6 +80,7 @@ def test_multirun_sweep_aggregates_into_table_figures_and_page(tmp_path):
     )
     page = (out / "results.md").read_text()
     assert "| omq | 2 | 2 |" in page and "python -m trainers.qlearning -m ..." in page
+    assert "\nRan two at a time.\n" in page
     for name in ("savings_vs_homes", "training_time_vs_homes", "example_day", "ablation"):
         assert (out / "figures" / f"{name}.png").stat().st_size > 1000
     assert set(json.loads((out / "results" / "summary.json").read_text())["exponents_n_ge_10"]) == {

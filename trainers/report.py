@@ -9,6 +9,7 @@ one trained actor and the baseline on one held-out day).
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import platform
 from pathlib import Path
@@ -20,7 +21,7 @@ from omegaconf import OmegaConf
 from local_flex.envs import ObservationConfig
 from local_flex.evaluation import BaselinePolicy, run_policy
 from local_flex.evaluation import figures as figs
-from local_flex.evaluation.results import load_runs, markdown_table, summarise
+from local_flex.evaluation.results import RESULTS_NAME, load_runs, markdown_table, summarise
 from local_flex.execution import HomeController
 from local_flex.io import atomic_write_bytes, atomic_write_json
 from local_flex.scenario.sources import DataConfig, load_splits
@@ -31,7 +32,8 @@ METHOD_ORDER = ["facmac", "omq", "oiq", "iql", "maddpg", "iddpg"]
 
 def example_day_traces(run_dir: Path, day: int = 0):
     """The trained actor of ``run_dir`` and the inflexible baseline on one held-out day of that run."""
-    cfg = OmegaConf.load(run_dir / "config.yaml")
+    # results.json (not config.yaml) carries the run's resolved config for every way a run is launched.
+    cfg = OmegaConf.create(json.loads((run_dir / RESULTS_NAME).read_text())["config"])
     params = system_params(OmegaConf.to_container(cfg.system, resolve=True), cfg.n_homes)
     _, eval_days = load_splits(DataConfig.from_dict(cfg.data), params, cfg.seed)
     days = eval_days[day : day + 1]
@@ -76,6 +78,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("docs"))
     parser.add_argument("--example-homes", type=int, default=30, help="fleet size of the example day's FACMAC run")
     parser.add_argument("--commands", nargs="*", default=[], help="the command lines of the sweeps, for the page")
+    parser.add_argument("--notes", nargs="*", default=[], help="paragraphs on how the runs were made, for the page")
     args = parser.parse_args()
 
     runs = load_runs(args.scaling)
@@ -119,12 +122,12 @@ def main() -> None:
                 }
             )
     atomic_write_json(data_dir / "summary.json", {"exponents_n_ge_10": exponents, "omq_vs_facmac": ratios})
-    page = render(summary, runs, exponents, ratios, ablation_summary, args.commands)
+    page = render(summary, runs, exponents, ratios, ablation_summary, args.commands, args.notes)
     atomic_write_bytes(args.out / "results.md", page.encode())
     print(f"wrote {args.out / 'results.md'} and figures in {fig_dir}")
 
 
-def render(summary, runs, exponents, ratios, ablation_summary, commands) -> str:
+def render(summary, runs, exponents, ratios, ablation_summary, commands, notes=()) -> str:
     table = summary.assign(
         savings_band=[band(r, "savings") for _, r in summary.iterrows()],
         comfort_band=[band(r, "savings_vs_comfort") for _, r in summary.iterrows()],
@@ -162,6 +165,7 @@ def render(summary, runs, exponents, ratios, ablation_summary, commands) -> str:
         *(commands or ["(see the sweep commands in docs/training.md)"]),
         "```",
         "",
+        *(line for note in notes for line in (note, "")),
         "## Savings and training cost per method and fleet size",
         "",
         markdown_table(table, cols),
@@ -223,21 +227,36 @@ def render(summary, runs, exponents, ratios, ablation_summary, commands) -> str:
 
 DIFFERENCES = """## Where these figures differ from the paper's, and why
 
-- **Savings are larger.** The paper reports 49.84 GBP/home/month (7.4 %) for FACMAC at 30 homes. Here the
-  optimum itself saves more because (i) heating to the comfort *lower* bound is allowed (the paper's agents can too:
-  that part is comfort, shown separately by the comfort-matched column), (ii) V2G arbitrage between the night and
-  the evening peak is available with a fully feasible battery window, and (iii) the model follows the
-  specification (e.g. COP applied once on the air node, where the paper's code applied it twice). The *fraction of
-  the optimum* is the comparable quantity.
+- **Savings are larger.** The paper reports 49.84 GBP/home/month (7.4 % of costs) for FACMAC at 30 homes: 46.51
+  from bills, 3.56 from emissions, battery depreciation +0.17 and distribution +0.05 of extra cost. Here emissions
+  agree (about 3.5) but bills fall much more and the battery wears much more: with a battery window that is
+  feasible all day, V2G arbitrage between the night and the evening peak pays even at 0.0152 GBP/kWh of throughput,
+  and the optimum does it too (the *fraction of the optimum* is the comparable quantity). About 36 GBP of the
+  savings is comfort: the inflexible baseline heats to the required temperature, the agents and the optimum may
+  sit at the lower bound; the comfort-matched column removes that part. The data are this project's generator
+  (calibrated to the paper's January statistics), not the paper's samples, and the model follows the specification
+  rather than the paper's code (COP applied once on the air node; model.md section 11).
 - **FACMAC learns from the optimum's demonstrations by default** (the supervised loss, with gradient to the actor;
   the paper's code gave it none), and each home observes its own day-ahead series (demand, PV, EV availability
-  and driving) besides the grid-cost forecast; the paper's actor saw the grid cost only. The ablation shows the
-  variants without demonstrations.
-- **The tabular methods are fast here.** The marginal rewards of all homes come from one batched environment step
-  (O(n) work, exact: homes interact within a step only through the cost sums), and a day of all homes is solved
-  jointly by Clarabel in tens of milliseconds; the paper's OMQ ran n + 1 simulations per step and its training
-  time grew quadratically. What limits them is quality: one aggregated action mu couples battery and heating, and
-  the three-bin price state does not see the EV's availability.
+  and driving) besides the grid-cost forecast; the paper's actor saw the grid cost only. The ablation shows that
+  the demonstrations carry the result: every preset with the supervised loss reaches about 96 % of the optimum at
+  10 homes, whatever the actor and hysteresis, and every preset without it stays far below. The paper's ordering
+  without demonstrations (linear without hysteresis -13.1, linear with hysteresis 18.4, conv with hysteresis 28.2
+  GBP/home/month) is not reproduced: here hysteresis does not help the conv actor without demonstrations.
+- **The tabular methods are fast here, and weak.** The marginal rewards of all homes come from one batched
+  environment step (O(n) work, exact: homes interact within a step only through the cost sums), and a day of all
+  homes is solved jointly by Clarabel in tens of milliseconds; the paper's OMQ ran n + 1 simulations per step and
+  its training time grew quadratically (24,670 s for 10 repeats at 30 homes against FACMAC's 693 s). So the
+  training-time ratio OMQ / FACMAC is about 1 here, not 39. What limits the tabular methods is quality, and the
+  paper's "equal savings" is not reproduced: one aggregated action mu couples battery, heating and flexible load,
+  and the three-bin price state does not see the EV's availability; OMQ's savings are about the comfort part alone
+  (its savings against the comfort-matched baseline are near zero).
+- **FACMAC's training time grows sublinearly** from 10 to 1000 homes because the replay batches are bounded in
+  home-days (at most 64 days and 2048 home-days, at least 8 days), so an update costs about the same from 32 to
+  256 homes; what grows there is collection and the demonstrations' optimisation, and above 256 homes the 8-day
+  floor makes the updates grow with n again (hence the steeper step from 300 to 1000 homes). The price is fewer
+  distinct days per batch at large fleets, and the fraction of the optimum slips from about 0.95 to about 0.90 at
+  1000 homes.
 - **Coordination matters little in this model.** With the paper's loss factor (eps = 4.877e-7 per kWh, about
   1000x smaller than physical because kWh were not converted to W) the cost is almost separable across homes, so a
   good local policy is close to the joint optimum; a larger eps would make coordination matter.

@@ -105,10 +105,10 @@ def markdown_table(frame: pd.DataFrame, columns: dict[str, str], digits: int = 2
     header = "| " + " | ".join(columns.values()) + " |"
     rule = "|" + "|".join("---" for _ in columns) + "|"
     lines = [header, rule]
-    for _, row in frame.iterrows():
+    for i in range(len(frame)):  # by column, not iterrows: a row Series would upcast integer columns to float
         cells = []
         for key in columns:
-            value = row[key]
+            value = frame[key].iloc[i]
             if isinstance(value, float):
                 cells.append("-" if math.isnan(value) else f"{value:.{digits}f}")
             else:
