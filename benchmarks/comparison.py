@@ -63,16 +63,16 @@ def main() -> None:
     rows = []
     print(f"{'homes':>5s} {'seed':>4s} {'method':>7s} {'saving':>8s} {'frac':>6s} {'train s':>8s}")
     with tempfile.TemporaryDirectory() as scratch:
-        tmp = args.runs_dir or Path(scratch)
+        runs_dir = args.runs_dir or Path(scratch)
         for n in homes:
             for seed in seeds:
                 for method, (trainer, overrides) in METHODS.items():
                     extra = QUICK[method] if args.quick else []
-                    cache = [f"cache_dir={Path(tmp) / 'cache'}"] if trainer == "facmac" else []
+                    cache = [f"cache_dir={runs_dir / 'cache'}"] if trainer == "facmac" else []
                     results = run_trainer(
                         trainer,
                         [*overrides, *extra, *cache, f"n_homes={n}", f"seed={seed}"],
-                        Path(tmp) / f"{method}_n{n}_s{seed}",
+                        runs_dir / f"{method}_n{n}_s{seed}",
                     )
                     row = {"method": method, "seed": seed, **summary_row(results)}
                     rows.append(row)

@@ -127,7 +127,7 @@ def main() -> None:
     print(f"wrote {args.out / 'results.md'} and figures in {fig_dir}")
 
 
-def render(summary, runs, exponents, ratios, ablation_summary, commands, notes=()) -> str:
+def render(summary, runs, exponents, ratios, ablation_summary, commands, notes) -> str:
     table = summary.assign(
         savings_band=[band(r, "savings") for _, r in summary.iterrows()],
         comfort_band=[band(r, "savings_vs_comfort") for _, r in summary.iterrows()],
@@ -226,6 +226,9 @@ def render(summary, runs, exponents, ratios, ablation_summary, commands, notes=(
 
 
 DIFFERENCES = """## Where these figures differ from the paper's, and why
+
+The tables and figures above are regenerated on every run of the command; this discussion is not, and quotes the
+runs of 2026-12-16 listed above.
 
 - **Savings are larger.** The paper reports 49.84 GBP/home/month (7.4 % of costs) for FACMAC at 30 homes: 46.51
   from bills, 3.56 from emissions, battery depreciation +0.17 and distribution +0.05 of extra cost. Here emissions

@@ -105,10 +105,10 @@ def markdown_table(frame: pd.DataFrame, columns: dict[str, str], digits: int = 2
     header = "| " + " | ".join(columns.values()) + " |"
     rule = "|" + "|".join("---" for _ in columns) + "|"
     lines = [header, rule]
-    for i in range(len(frame)):  # by column, not iterrows: a row Series would upcast integer columns to float
+    # itertuples keeps each column's dtype; iterrows would upcast integer columns to float beside float ones.
+    for row in frame[list(columns)].itertuples(index=False, name=None):
         cells = []
-        for key in columns:
-            value = frame[key].iloc[i]
+        for value in row:
             if isinstance(value, float):
                 cells.append("-" if math.isnan(value) else f"{value:.{digits}f}")
             else:
