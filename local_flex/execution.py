@@ -21,12 +21,13 @@ from tensordict.nn import TensorDictSequential
 from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from local_flex.envs.flex_env import ACTION_HIGH, ACTION_LOW
 from local_flex.envs.observations import ObservationConfig
 from local_flex.io import atomic_torch_save
 from local_flex.modules.actors import ACTION, OBS_FORECAST, OBS_LOCAL, make_actor
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+PAPER_ACTIONS = (("battery", -1.0, 1.0), ("heating", 0.0, 1.0), ("flexible_load", 0.0, 1.0))
+"""The action layout of actor files of format 1 (before the device table): the paper's three devices."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,10 +44,17 @@ class ActorSpec:
     hidden: tuple[int, ...]
     forecast: tuple[str, ...]
     local: tuple[str, ...]
+    actions: tuple[tuple[str, float, float], ...] = PAPER_ACTIONS
+    """``(name, low, high)`` of each action column (the device table of the fleet it was trained on)."""
+
+    @property
+    def action_names(self) -> tuple[str, ...]:
+        return tuple(a[0] for a in self.actions)
 
     @property
     def action_shape(self) -> tuple[int, ...]:
-        return (self.n_steps, 3) if self.mode == "day_ahead" else (3,)
+        a = len(self.actions)
+        return (self.n_steps, a) if self.mode == "day_ahead" else (a,)
 
     def observation(self) -> ObservationConfig:
         return ObservationConfig(
@@ -56,8 +64,8 @@ class ActorSpec:
 
 def single_home_action_spec(spec: ActorSpec) -> Bounded:
     shape = (1, *spec.action_shape)
-    low = torch.tensor(ACTION_LOW).expand(shape).clone()
-    high = torch.tensor(ACTION_HIGH).expand(shape).clone()
+    low = torch.tensor([a[1] for a in spec.actions]).expand(shape).clone()
+    high = torch.tensor([a[2] for a in spec.actions]).expand(shape).clone()
     return Bounded(low=low, high=high, shape=shape)
 
 
@@ -97,10 +105,11 @@ class HomeController:
     @classmethod
     def load(cls, path: str | os.PathLike, device="cpu") -> HomeController:
         blob = torch.load(path, map_location=device, weights_only=True)
-        if blob.get("format") != FORMAT_VERSION:
+        if blob.get("format") not in (1, FORMAT_VERSION):
             raise ValueError(f"{path}: not a local_flex actor file (format {blob.get('format')!r})")
         raw = dict(blob["spec"])
         raw.update({k: tuple(raw[k]) for k in ("hidden", "forecast", "local")})
+        raw["actions"] = tuple(tuple(a) for a in raw.get("actions", PAPER_ACTIONS))
         spec = ActorSpec(**raw)
         actor = build_actor_from_spec(spec).to(device)
         actor.load_state_dict(blob["state_dict"])

@@ -92,3 +92,29 @@ def heterogeneous_params(n_homes: int = 4, dt_h: float = 1.0) -> SystemParams:
         flex=FlexParams(flexible_share_pu=cycle([0.1, 0.2, 0.0, 0.1])),
         pv=PVParams(p_peak_kwp=cycle([2.5, 4.0, 0.0, 1.0])),
     )
+
+
+ALL_ACTIONS = ("battery", "heating", "flexible_load", "home_battery")
+"""Every device type's action, in table order (local_flex.system.devices.DEVICE_TYPES)."""
+
+
+def full_random_actions(n_days: int, n_homes: int, n_steps: int, seed: int, corner_share: float = 0.2):
+    """Random actions of every device type ``[days, n, T, 4]`` in their boxes, some at the corners."""
+    g = torch.Generator().manual_seed(seed)
+    a = torch.rand(n_days, n_homes, n_steps, len(ALL_ACTIONS), generator=g, dtype=torch.float64)
+    signed = torch.tensor([True, False, False, True])
+    a = torch.where(signed, 2 * a - 1, a)
+    corner = torch.rand(a.shape, generator=g, dtype=torch.float64) < corner_share
+    return torch.where(corner, a.round(), a)
+
+
+def env_columns(env, actions):
+    """The columns of ``actions [..., 4]`` (every device type) that ``env``'s fleet has, in its order."""
+    return actions[..., [ALL_ACTIONS.index(name) for name in env.action_names]]
+
+
+def get_or_zeros(td, key, like):
+    """``td[key]``, or zeros shaped like ``like`` where the fleet has no such device (the key is absent)."""
+    if key in td.keys(include_nested=True):
+        return td.get(key)
+    return torch.zeros_like(like, dtype=torch.bool if key[-1] == "heat_conflict" else like.dtype)

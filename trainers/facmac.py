@@ -20,6 +20,7 @@ from tqdm import tqdm
 
 from local_flex.envs import FlexEnv
 from local_flex.envs.transforms import SavingsReward
+from local_flex.evaluation.policies import PlanPolicy
 from local_flex.execution import ActorSpec, save_actor
 from local_flex.io import atomic_write_bytes, atomic_write_json
 from local_flex.modules.exploration import GaussianExploration
@@ -37,7 +38,6 @@ from local_flex.training.logger import MetricLogger
 from local_flex.training.replay import DemoMixReplay
 from local_flex.training.setup import (
     EvaluationContext,
-    PlanPolicy,
     baseline_rewards,
     demonstration_plans,
     fleet_days,
@@ -193,6 +193,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         hidden=model.actor_hidden,
         forecast=obs.channels,
         local=obs.local_names,
+        actions=tuple(zip(base_env.action_names, base_env.model.action_low, base_env.model.action_high)),
     )
     save_actor(run_dir / "actor.pt", actor, spec)
     results = {

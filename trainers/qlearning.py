@@ -19,6 +19,7 @@ from tqdm import tqdm
 from local_flex.envs import FlexEnv, ObservationConfig
 from local_flex.io import atomic_torch_save, atomic_write_bytes, atomic_write_json
 from local_flex.scenario.sources import DataConfig, load_splits
+from local_flex.system import compile_system
 from local_flex.tabular import QTables, TabularPolicy
 from local_flex.tabular.learn import OptimumLevels, QLearningConfig, run_day
 from local_flex.tabular.policy import N_COST_BINS, STATE_FEATURE
@@ -49,7 +50,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         n_days = fleet_days(params.n_homes, cfg.optimum_days, cfg.optimum_home_days, cfg.min_days)
         train_days = train_days[:n_days]
         solution = solve_days(train_days, params)
-        optimum = OptimumLevels(solution.get(("trajectory", "homes")), config.n_levels)
+        optimum = OptimumLevels(compile_system(params), solution.get(("trajectory", "homes")), config.n_levels)
     env = FlexEnv(
         train_days,
         params,

@@ -2,7 +2,9 @@
 
 ``FlexEnv`` simulates ``B`` days (slots) of ``n`` homes at once. Every operation is vectorised over slots and
 homes; only the day-ahead step loops over the ``T`` steps of a day. The home state travels in the TensorDict, so
-``env.step`` can be called from any state a user puts there (counterfactuals, replays).
+``env.step`` can be called from any state a user puts there (counterfactuals, replays). The action has one column
+per device of the fleet (``A``, the device table of :mod:`local_flex.system.devices`: battery, heating, flexible
+load, and the home battery where some home has one); keys, specs and physics all come from the table.
 
 Keys (``B`` slots, ``n`` homes, ``C`` forecast channels, ``H`` horizon, ``k`` local features):
 
@@ -13,10 +15,10 @@ key                                       shape                 meaning
 ``("agents", "observation", "local")``     ``[B, n, k]``         own state / own parameters
 ``"state"``                                ``[B, C * H + k]``    mean over homes (for a mixer)
 ``"state_full"`` (optional)                ``[B, n * (C H + k)]`` every home's observation
-``("agents", "action")``                   ``[B, n, 3]`` hourly, ``[B, n, T, 3]`` day-ahead
+``("agents", "action")``                   ``[B, n, A]`` hourly, ``[B, n, T, A]`` day-ahead
 ``"reward"``                               ``[B, 1]``            minus the system's cost of the step [GBP]
 ``"done"``, ``"terminated"``, ``"truncated"``  ``[B, 1]``          end of the day is ``terminated``
-``("agents", "e_ev_kwh")`` etc.            ``[B, n]``            home state (hourly mode)
+``("agents", "e_ev_kwh")`` etc.            ``[B, n]``            home state of every device (hourly mode)
 ``("agents", "window", ...)``              ``[B, n]``            feasible windows of the step (hourly mode)
 ``("agents", "info", ...)``                ``[B, n]`` / ``[B, n, T]``  decisions and per-home costs
 ``("info", ...)``                          ``[B]`` / ``[B, T]``  system costs and substation import
@@ -33,32 +35,12 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from local_flex.envs.day_tables import DayTables, build_day_tables
 from local_flex.envs.observations import ObservationBuilder, ObservationConfig
-from local_flex.envs.step import (
-    Decisions,
-    HomeState,
-    HomeStep,
-    SystemStep,
-    Windows,
-    apply_action,
-    initial_state,
-    step_costs,
-    step_windows,
-)
-from local_flex.physics.costs import StepCosts
 from local_flex.scenario.params import SystemParams
-from local_flex.scenario.validation import validate_scenario
+from local_flex.system import DayTables, StepCosts, compile_system
 
 MODES = ("hourly", "day_ahead")
 DAY_SAMPLING = ("sequential", "random")
-ACTION_LOW = (-1.0, 0.0, 0.0)
-ACTION_HIGH = (1.0, 1.0, 1.0)
-ACTION_NAMES = ("battery", "heating", "flexible_load")
-
-STATE_KEYS = HomeState._fields
-WINDOW_KEYS = Windows._fields
-HOME_INFO_KEYS = (*Decisions._fields, "heat_conflict", "distribution_gbp", "storage_gbp")
 SYSTEM_INFO_KEYS = (
     "grid_import_kwh",
     "grid_gbp",
@@ -67,15 +49,21 @@ SYSTEM_INFO_KEYS = (
     "distribution_gbp",
     "storage_gbp",
 )
+HOME_COST_KEYS = ("distribution_gbp", "storage_gbp")
+"""Per-home cost terms under ``("agents", "info")``."""
 
 
 class FlexEnv(EnvBase):
     """Batched environment of ``n`` homes under one substation, one day per episode (docs/environment.md).
 
     Args:
-        scenario: the pool of days, a scenario TensorDict ``[days]`` (docs/scenarios.md).
-        params: the system's parameters (:class:`~local_flex.scenario.params.SystemParams`).
-        mode: ``"hourly"`` (one action per home per step, ``T`` steps a day) or ``"day_ahead"`` (one ``[T, 3]``
+        scenario: the pool of days, a scenario TensorDict ``[days]`` (docs/scenarios.md); or ``None`` with
+            ``tables``.
+        params: the system's parameters (:class:`~local_flex.scenario.params.SystemParams`); or ``None`` with
+            ``tables``.
+        tables: precomputed day tables (:meth:`local_flex.system.SystemModel.day_tables`) to share with other
+            environments and the optimiser; they fix the dtype and the device.
+        mode: ``"hourly"`` (one action per home per step, ``T`` steps a day) or ``"day_ahead"`` (one ``[T, A]``
             plan per home, one step a day, reward = the day's total).
         batch_size: number of days simulated in parallel (slots); default: the pool size.
         day_sampling: ``"sequential"`` (slots take the pool's days in order, cycling) or ``"random"`` (uniform,
@@ -91,9 +79,10 @@ class FlexEnv(EnvBase):
 
     def __init__(
         self,
-        scenario: TensorDictBase,
-        params: SystemParams,
+        scenario: TensorDictBase | None = None,
+        params: SystemParams | None = None,
         *,
+        tables: DayTables | None = None,
         mode: str = "hourly",
         batch_size: int | None = None,
         day_sampling: str = "sequential",
@@ -107,22 +96,27 @@ class FlexEnv(EnvBase):
             raise ValueError(f"mode = {mode!r}: must be one of {MODES}")
         if day_sampling not in DAY_SAMPLING:
             raise ValueError(f"day_sampling = {day_sampling!r}: must be one of {DAY_SAMPLING}")
-        if dtype not in (torch.float32, torch.float64):
-            raise ValueError(f"dtype = {dtype}: must be torch.float32 or torch.float64")
-        validate_scenario(scenario, params)
-        tables = build_day_tables(scenario, params, dtype=dtype, device=device)
+        if tables is None:
+            if scenario is None or params is None:
+                raise ValueError("FlexEnv needs a scenario and its params, or precomputed tables")
+            if dtype not in (torch.float32, torch.float64):
+                raise ValueError(f"dtype = {dtype}: must be torch.float32 or torch.float64")
+            tables = compile_system(params).day_tables(scenario, dtype=dtype, device=device)
+        elif scenario is not None:
+            raise ValueError("give either a scenario (with params) or tables, not both")
         slots = tables.n_days if batch_size is None else batch_size
         if isinstance(slots, bool) or not isinstance(slots, int) or slots < 1:
             raise ValueError(f"batch_size = {batch_size!r}: must be a whole number >= 1")
-        super().__init__(device=device, batch_size=torch.Size([slots]))
-        self.params = params
+        super().__init__(device=tables.device, batch_size=torch.Size([slots]))
+        self.model = tables.model
+        self.params = self.model.params
         self.mode = mode
         self.day_sampling = day_sampling
         self.log_info = log_info
-        self.float_dtype = dtype
+        self.float_dtype = tables.dtype
         self.tables: DayTables = tables
         self.observation_config = observation or ObservationConfig()
-        self.observations = ObservationBuilder(tables, self.observation_config, mode, params.dt_h)
+        self.observations = ObservationBuilder(tables, self.observation_config, mode, self.params.dt_h)
         self._rng = torch.Generator()
         self._cursor = 0
         self._make_specs()
@@ -142,12 +136,24 @@ class FlexEnv(EnvBase):
         """Days in the scenario pool."""
         return self.tables.n_days
 
+    @property
+    def action_names(self) -> tuple[str, ...]:
+        """Names of the action's columns (one per device of the fleet)."""
+        return self.model.action_names
+
+    @property
+    def home_info_keys(self) -> tuple[str, ...]:
+        """Per-home keys under ``("agents", "info")``: every decision, the heating conflicts, per-home costs."""
+        conflict = ("heat_conflict",) if self.model.has("heating") else ()
+        return self.model.decision_keys + conflict + HOME_COST_KEYS
+
     # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:
         b, n, T = self.batch_size[0], self.n_homes, self.n_steps
         dtype, device = self.float_dtype, self.device
         obs = self.observations
         day_ahead = self.mode == "day_ahead"
+        bools = self.model.bool_keys
         agents = {
             "observation": Composite(
                 forecast=Unbounded(shape=(b, n, obs.n_forecast, obs.horizon), dtype=dtype, device=device),
@@ -157,10 +163,12 @@ class FlexEnv(EnvBase):
             )
         }
         if not day_ahead:
-            for key in STATE_KEYS:
+            for key in self.model.state_keys:
                 agents[key] = Unbounded(shape=(b, n), dtype=dtype, device=device)
             agents["window"] = Composite(
-                {k: _leaf_spec((b, n), k, dtype, device) for k in WINDOW_KEYS}, shape=(b, n), device=device
+                {k: _leaf_spec((b, n), k in bools, dtype, device) for k in self.model.window_keys},
+                shape=(b, n),
+                device=device,
             )
         root = {
             "state": Unbounded(shape=(b, obs.state_size), dtype=dtype, device=device),
@@ -172,7 +180,7 @@ class FlexEnv(EnvBase):
         if self.log_info:
             tail = (T,) if day_ahead else ()
             agents["info"] = Composite(
-                {k: _leaf_spec((b, n, *tail), k, dtype, device) for k in HOME_INFO_KEYS},
+                {k: _leaf_spec((b, n, *tail), k in bools, dtype, device) for k in self.home_info_keys},
                 shape=(b, n),
                 device=device,
             )
@@ -184,9 +192,10 @@ class FlexEnv(EnvBase):
         self.observation_spec = Composite(
             agents=Composite(agents, shape=(b, n), device=device), **root, shape=(b,), device=device
         )
-        action_shape = (b, n, T, 3) if day_ahead else (b, n, 3)
-        low = torch.tensor(ACTION_LOW, dtype=dtype, device=device).expand(action_shape)
-        high = torch.tensor(ACTION_HIGH, dtype=dtype, device=device).expand(action_shape)
+        a = self.model.n_actions
+        action_shape = (b, n, T, a) if day_ahead else (b, n, a)
+        low = torch.tensor(self.model.action_low, dtype=dtype, device=device).expand(action_shape)
+        high = torch.tensor(self.model.action_high, dtype=dtype, device=device).expand(action_shape)
         self.action_spec = Composite(
             agents=Composite(
                 action=Bounded(low=low.clone(), high=high.clone(), shape=action_shape, dtype=dtype, device=device),
@@ -238,12 +247,11 @@ class FlexEnv(EnvBase):
             day = tensordict.get("day_index").reshape(b).clone()
             day[mask] = self._draw_days(int(mask.sum()))
         step = torch.zeros(b, dtype=torch.int64, device=self.device)
-        state = initial_state(self.tables.constants, b)
         if self.mode == "day_ahead":
             return self._output(day, step, None, None, None, None, None)
-        home = self._home_step(day, step)
-        windows = step_windows(state, home, self.tables.constants)
-        return self._output(day, step, state, windows, None, None, None, home.plugged)
+        state = self.model.initial_state(self.tables.constants, b)
+        windows = self.model.windows(state, self.tables.step_row(day, step), self.tables.constants)
+        return self._output(day, step, state, windows, None, None, None)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get(("agents", "action")).to(self.float_dtype)
@@ -252,71 +260,70 @@ class FlexEnv(EnvBase):
             return self._day_ahead_step(day, action)
         step = tensordict.get("step").reshape(-1)
         agents = tensordict.get("agents")
-        state = HomeState(*(agents.get(k) for k in STATE_KEYS))
+        model, c = self.model, self.tables.constants
+        state = {k: agents.get(k) for k in model.state_keys}
         window_td = agents.get("window")
-        windows = Windows(*(window_td.get(k) for k in WINDOW_KEYS))
-        home = self._home_step(day, step)
-        system = SystemStep(*self.tables.system_rows(day, step).unbind(-1))
-        next_state, decisions = apply_action(action, windows, state, home, self.tables.constants)
-        cost = step_costs(decisions, home, system, self.params.grid)
+        windows = {k: window_td.get(k) for k in model.window_keys}
+        row = self.tables.step_row(day, step)
+        next_state, decisions, wear = model.realise(model.decide(action, windows), windows, state, row, c)
+        cost = model.costs(decisions, wear, self.tables.system_rows(day, step))
         next_step = step + 1
         # After the last step the next windows are never used; the last step's data stands in for them.
-        next_home = self._home_step(day, next_step.clamp(max=self.n_steps - 1))
-        next_windows = step_windows(next_state, next_home, self.tables.constants)
-        return self._output(day, next_step, next_state, next_windows, decisions, windows, cost, next_home.plugged)
+        next_row = self.tables.step_row(day, next_step.clamp(max=self.n_steps - 1))
+        next_windows = model.windows(next_state, next_row, c)
+        return self._output(day, next_step, next_state, next_windows, decisions, windows, cost)
 
     def _day_ahead_step(self, day: torch.Tensor, plan: torch.Tensor) -> TensorDictBase:
         b = day.shape[0]
-        c = self.tables.constants
-        actions = plan.permute(2, 0, 1, 3).contiguous()  # [T, B, n, 3]
-        state = initial_state(c, b)
+        model, c = self.model, self.tables.constants
+        actions = plan.permute(2, 0, 1, 3).contiguous()  # [T, B, n, A]
+        state = model.initial_state(c, b)
         per_step = []
         for t in range(self.n_steps):
             step = torch.full_like(day, t)
-            home = self._home_step(day, step)
-            windows = step_windows(state, home, c)
-            state, decisions = apply_action(actions[t], windows, state, home, c)
-            system = SystemStep(*self.tables.system_rows(day, step).unbind(-1))
-            per_step.append((decisions, windows, step_costs(decisions, home, system, self.params.grid)))
+            row = self.tables.step_row(day, step)
+            windows = model.windows(state, row, c)
+            state, decisions, wear = model.realise(model.decide(actions[t], windows), windows, state, row, c)
+            per_step.append((decisions, windows, model.costs(decisions, wear, self.tables.system_rows(day, step))))
 
-        def stacked(kind, index):
+        def stacked(dicts: list[dict]) -> dict:
             # Stacked time-major (contiguous writes), then viewed with time last.
-            return kind(*(torch.stack(x, 0).movedim(0, -1) for x in zip(*(p[index] for p in per_step))))
+            return {k: torch.stack([d[k] for d in dicts], 0).movedim(0, -1) for k in dicts[0]}
 
-        cost = stacked(StepCosts, 2)
-        decisions, windows = (stacked(Decisions, 0), stacked(Windows, 1)) if self.log_info else (None, None)
+        cost = StepCosts(stacked([p[2].system for p in per_step]), stacked([p[2].homes for p in per_step]))
+        decisions = windows = None
+        if self.log_info:
+            decisions = stacked([p[0] for p in per_step])
+            if model.has("heating"):
+                windows = {"heat_conflict": torch.stack([p[1]["heat_conflict"] for p in per_step], 0).movedim(0, -1)}
         step = torch.full((b,), self.n_steps, dtype=torch.int64, device=self.device)
         return self._output(day, step, None, None, decisions, windows, cost)
 
     # ------------------------------------------------------------------ helpers
-    def _home_step(self, day: torch.Tensor, step: torch.Tensor) -> HomeStep:
-        return HomeStep(*self.tables.home_rows(day, step).unbind(1))
-
     def _output(
         self,
         day: torch.Tensor,
         step: torch.Tensor,
-        state: HomeState | None,
-        windows: Windows | None,
-        decisions: Decisions | None,
-        step_windows_used: Windows | None,
+        state: dict | None,
+        windows: dict | None,
+        decisions: dict | None,
+        step_windows_used: dict | None,
         cost: StepCosts | None,
-        plugged: torch.Tensor | None = None,
     ) -> TensorDictBase:
         b, n = self.batch_size[0], self.n_homes
         obs = self.observations
         if self.mode == "day_ahead":
             observed = obs.observe(day, torch.zeros_like(day), obs.day_local(day))
         else:
-            observed = obs.observe(day, step, obs.hourly_local(day, step, state, windows, plugged))
+            observed = obs.observe(day, step, obs.hourly_local(day, step, state, windows))
         agents = {
             "observation": TensorDict(
                 {"forecast": observed.pop("forecast"), "local": observed.pop("local")}, batch_size=(b, n)
             )
         }
         if state is not None:
-            agents.update(zip(STATE_KEYS, state))
-            agents["window"] = TensorDict(dict(zip(WINDOW_KEYS, windows)), batch_size=(b, n))
+            agents.update(state)
+            agents["window"] = TensorDict(windows, batch_size=(b, n))
         root = {**observed, "step": step.unsqueeze(-1), "day_index": day.unsqueeze(-1)}
         terminated = (step >= self.n_steps).unsqueeze(-1)
         root["terminated"] = terminated
@@ -329,30 +336,28 @@ class FlexEnv(EnvBase):
         root["agents"] = TensorDict(agents, batch_size=(b, n))
         return TensorDict(root, batch_size=(b,), device=self.device)
 
-    def _info(
-        self, decisions: Decisions | None, windows: Windows | None, cost: StepCosts | None
-    ) -> tuple[TensorDict, TensorDict]:
+    def _info(self, decisions: dict | None, windows: dict | None, cost: StepCosts | None):
         b, n = self.batch_size[0], self.n_homes
         if decisions is None:
-            home_spec = self.observation_spec["agents", "info"]
-            system_spec = self.observation_spec["info"]
-            return home_spec.zero(), system_spec.zero()
-        home = dict(zip(Decisions._fields, decisions))
-        home["heat_conflict"] = windows.heat_conflict
-        home["distribution_gbp"] = cost.home_distribution_gbp
-        home["storage_gbp"] = cost.home_storage_gbp
-        system = {
-            "grid_import_kwh": decisions.p_net_kwh.sum(1),
-            "grid_gbp": cost.grid_gbp,
-            "bill_gbp": cost.bill_gbp,
-            "emissions_gbp": cost.emissions_gbp,
-            "distribution_gbp": cost.distribution_gbp,
-            "storage_gbp": cost.storage_gbp,
-        }
+            return self.observation_spec["agents", "info"].zero(), self.observation_spec["info"].zero()
+        home = dict(decisions)
+        if self.model.has("heating"):
+            home["heat_conflict"] = windows["heat_conflict"]
+        for key in HOME_COST_KEYS:
+            home[key] = cost.homes[key]
+        system = {"grid_import_kwh": decisions["p_net_kwh"].sum(1)}
+        system.update({k: cost.system[k] for k in SYSTEM_INFO_KEYS[1:]})
         return TensorDict(home, batch_size=(b, n)), TensorDict(system, batch_size=(b,))
 
 
-def _leaf_spec(shape: Sequence[int], key: str, dtype: torch.dtype, device) -> Unbounded | Categorical:
-    if key in ("heat_conflict", "ev_plugged"):
+def state_and_windows(model, tensordict: TensorDictBase) -> tuple[dict, dict]:
+    """The home state and the windows an hourly environment's output ``tensordict`` carries, by key."""
+    agents = tensordict.get("agents")
+    window = agents.get("window")
+    return {k: agents.get(k) for k in model.state_keys}, {k: window.get(k) for k in model.window_keys}
+
+
+def _leaf_spec(shape: Sequence[int], is_bool: bool, dtype: torch.dtype, device) -> Unbounded | Categorical:
+    if is_bool:
         return Categorical(2, shape=shape, dtype=torch.bool, device=device)
     return Unbounded(shape=shape, dtype=dtype, device=device)

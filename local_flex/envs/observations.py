@@ -3,7 +3,8 @@
 A home observes the public grid-cost (and weather) forecast plus its own series and state, never another
 home's. Features are named; the configuration picks them (:class:`ObservationConfig`). Every feature is scaled by a
 fixed documented constant (docs/environment.md), never by statistics of the data, so that a policy trained on
-one scenario reads another the same way.
+one scenario reads another the same way. A feature of a device that no home of the fleet has reads as zeros, so
+an actor's observation layout does not depend on the fleet.
 
 - ``forecast``: per-step series over a horizon, ``[B, n, C, H]``; in hourly mode the window starts at the
   current step and is zero-padded past the end of the day; in day-ahead mode it is the whole day.
@@ -20,8 +21,9 @@ from dataclasses import dataclass
 
 import torch
 
-from local_flex.envs.day_tables import DayTables
 from local_flex.scenario import schema
+from local_flex.system import DayTables
+from local_flex.system.devices import DEVICE_TYPES
 
 # Forecast channels: name -> (public, function of the tables giving [days, 1 or n, T]).
 _GRID_COST_SCALE = 0.2  # GBP/kWh
@@ -40,7 +42,12 @@ def _scenario(tables: DayTables, key: str, scale: float, offset: float = 0.0) ->
 
 
 def _home(tables: DayTables, key: str, scale: float, dt_h: float) -> torch.Tensor:
-    return tables.scenario[schema.HOMES][key].to(tables.home.dtype) / (scale * dt_h)
+    return tables.scenario[schema.HOMES][key].to(tables.dtype) / (scale * dt_h)
+
+
+def _required(tables: DayTables, dt_h: float) -> torch.Tensor:
+    t_required = tables.model.homes["t_required_degc"].to(device=tables.device, dtype=tables.dtype)  # [n, T]
+    return ((t_required - 18.0) / 2.0).expand(tables.n_days, -1, -1)
 
 
 FORECAST_FEATURES: dict[str, tuple[bool, Callable[[DayTables, float], torch.Tensor]]] = {
@@ -52,23 +59,31 @@ FORECAST_FEATURES: dict[str, tuple[bool, Callable[[DayTables, float], torch.Tens
     "pv": (False, lambda tb, dt: _home(tb, schema.PV, _POWER_SCALE, dt)),
     "ev_plugged": (False, lambda tb, dt: _home(tb, schema.EV_PLUGGED, 1.0, 1.0)),
     "ev_driving": (False, lambda tb, dt: _home(tb, schema.EV_DRIVING, _DRIVING_SCALE, dt)),
-    "t_required": (False, lambda tb, dt: (tb.home_channel("t_required_degc") - 18.0) / 2.0),
+    "t_required": (False, _required),
 }
 
-HOURLY_LOCAL_FEATURES = (
-    "grid_cost_position",
-    "time_of_day",
-    "ev_energy",
-    "ev_plugged_now",
-    "ev_delta_min",
-    "ev_delta_max",
-    "t_mass",
-    "heat_min",
-    "heat_max",
-    "flex_queue",
-    "flex_due",
+SYSTEM_HOURLY_FEATURES = ("grid_cost_position", "time_of_day")
+"""Hourly features of every home that no device owns."""
+_DEVICE_HOURLY = {name: dev for dev in DEVICE_TYPES for name in dev.hourly_features(1.0)}
+HOURLY_LOCAL_FEATURES = SYSTEM_HOURLY_FEATURES + tuple(_DEVICE_HOURLY)
+
+# Day-ahead local scalars: name -> (owning device or None, function of the tables giving [days, n]).
+_DAY_SERIES = {
+    "demand_day": (None, lambda tb: tb.scenario[schema.HOMES][schema.DEMAND].sum(-1) / 10.0),
+    "driving_day": ("ev", lambda tb: tb.scenario[schema.HOMES][schema.EV_DRIVING].sum(-1) / 10.0),
+    "pv_day": (None, lambda tb: tb.scenario[schema.HOMES][schema.PV].sum(-1) / 3.0),
+    "pv_peak": (None, lambda tb: tb.constants["p_peak_kwp"].expand(tb.n_days, -1) / 2.5),
+}
+_DEVICE_DAY = {name: dev for dev in DEVICE_TYPES for name in dev.day_features()}
+DAY_AHEAD_LOCAL_FEATURES = tuple(
+    ["ev_capacity", "pv_peak", "has_heating", "demand_day", "driving_day", "pv_day"]
+    + [n for n in _DEVICE_DAY if n not in ("ev_capacity", "has_heating")]
 )
-DAY_AHEAD_LOCAL_FEATURES = ("ev_capacity", "pv_peak", "has_heating", "demand_day", "driving_day", "pv_day")
+
+DEFAULT_HOURLY_LOCAL = ("time_of_day", "ev_energy", "ev_plugged_now", "t_mass", "flex_queue", "flex_due")
+DEFAULT_DAY_AHEAD_LOCAL = ("ev_capacity", "pv_peak", "has_heating")
+"""The paper's defaults; a feature whose device no home has is dropped, and each device outside the paper's three
+adds its own ``default_features`` (e.g. the home battery's energy)."""
 
 
 @dataclass(frozen=True)
@@ -77,7 +92,8 @@ class ObservationConfig:
 
     Attributes:
         forecast: names of forecast channels (keys of ``FORECAST_FEATURES``).
-        local: names of local scalars (``HOURLY_LOCAL_FEATURES`` or ``DAY_AHEAD_LOCAL_FEATURES`` by mode).
+        local: names of local scalars (``HOURLY_LOCAL_FEATURES`` or ``DAY_AHEAD_LOCAL_FEATURES`` by mode);
+            ``None``: the mode's default for the fleet's devices.
         horizon_steps: forecast length ``H``; ``None`` means a whole day ``T``.
         full_state: also emit ``state_full``.
     """
@@ -87,12 +103,22 @@ class ObservationConfig:
     horizon_steps: int | None = None
     full_state: bool = False
 
-    def local_features(self, mode: str) -> tuple[str, ...]:
+    def local_features(self, mode: str, device_names: tuple[str, ...] | None = None) -> tuple[str, ...]:
+        """The local features in ``mode`` (for a fleet with the devices ``device_names``; ``None``: all)."""
         if self.local is not None:
             return tuple(self.local)
+        present = set(device_names) if device_names is not None else {d.name for d in DEVICE_TYPES}
         if mode == "hourly":
-            return ("time_of_day", "ev_energy", "ev_plugged_now", "t_mass", "flex_queue", "flex_due")
-        return ("ev_capacity", "pv_peak", "has_heating")
+            owners = {**{n: None for n in SYSTEM_HOURLY_FEATURES}, **{n: d.name for n, d in _DEVICE_HOURLY.items()}}
+            base = DEFAULT_HOURLY_LOCAL
+        else:
+            owners = {**{n: o for n, (o, _) in _DAY_SERIES.items()}, **{n: d.name for n, d in _DEVICE_DAY.items()}}
+            base = DEFAULT_DAY_AHEAD_LOCAL
+        chosen = [n for n in base if owners[n] is None or owners[n] in present]
+        for dev in DEVICE_TYPES:
+            if dev.name in present:
+                chosen += [n for n in dev.default_features(mode) if n not in chosen]
+        return tuple(chosen)
 
     def validate(self, mode: str, n_steps: int) -> None:
         if not self.forecast:
@@ -122,7 +148,8 @@ class ObservationBuilder:
     def __init__(self, tables: DayTables, config: ObservationConfig, mode: str, dt_h: float):
         config.validate(mode, tables.n_steps)
         self.tables, self.config, self.mode, self.dt_h = tables, config, mode, dt_h
-        self.local_names = config.local_features(mode)
+        present = tuple(d.name for d in tables.model.devices)
+        self.local_names = config.local_features(mode, present)
         self.horizon = config.horizon_steps or tables.n_steps
         n_steps = tables.n_steps
         public = [n for n in config.forecast if FORECAST_FEATURES[n][0]]
@@ -153,24 +180,23 @@ class ObservationBuilder:
         low, high = c_grid.amin(-1, keepdim=True), c_grid.amax(-1, keepdim=True)
         position = torch.where(high > low, (c_grid - low) / (high - low).clamp(min=1e-12), torch.zeros_like(c_grid))
         self._cost_position = torch.cat([position, position[:, -1:]], -1).flatten()
-        c = tables.constants
-        self._inv_capacity = torch.where(c.e_capacity_kwh > 0, 1.0 / c.e_capacity_kwh.clamp(min=1e-9), 0.0)
-        self._ev_step_scale = 1.0 / (7.0 * dt_h)
-        self._heat_scale = 1.0 / (2.5 * dt_h)
-        self._flex_scale = 1.0 / (0.2 * dt_h)
+        self._hourly = {}
+        for dev in tables.model.devices:
+            self._hourly.update(dev.hourly_features(dt_h))
         if mode == "day_ahead":
-            homes = tables.scenario[schema.HOMES]
-            day_features = {
-                "ev_capacity": c.e_capacity_kwh.expand(tables.n_days, -1) / 39.0,
-                "pv_peak": c.p_peak_kwp.expand(tables.n_days, -1) / 2.5,
-                "has_heating": c.has_heating.to(tables.home.dtype).expand(tables.n_days, -1),
-                "demand_day": homes[schema.DEMAND].sum(-1) / 10.0,
-                "driving_day": homes[schema.EV_DRIVING].sum(-1) / 10.0,
-                "pv_day": homes[schema.PV].sum(-1) / 3.0,
-            }
-            self._day_local = torch.stack(
-                [day_features[n].to(tables.home.dtype) for n in self.local_names], dim=-1
-            )  # [D, n, k]
+            self._day_local = torch.stack([self._day_feature(n) for n in self.local_names], dim=-1)  # [D, n, k]
+
+    def _day_feature(self, name: str) -> torch.Tensor:
+        """A day-ahead local feature ``[days, n]`` (zeros for a device no home has)."""
+        tables = self.tables
+        owner = _DAY_SERIES[name][0] if name in _DAY_SERIES else _DEVICE_DAY[name].name
+        if owner is not None and not tables.model.has(owner):
+            return torch.zeros(tables.n_days, tables.n_homes, dtype=tables.dtype, device=tables.device)
+        if name in _DAY_SERIES:
+            value = _DAY_SERIES[name][1](tables)
+        else:
+            value = _DEVICE_DAY[name].day_features()[name](tables.constants).expand(tables.n_days, -1)
+        return value.to(device=tables.device, dtype=tables.dtype)
 
     @property
     def n_forecast(self) -> int:
@@ -213,27 +239,26 @@ class ObservationBuilder:
             out["state_full"] = torch.cat([forecast.flatten(2), local], dim=-1).flatten(1)
         return out
 
-    def hourly_local(
-        self, day: torch.Tensor, step: torch.Tensor, state, windows, plugged: torch.Tensor
-    ) -> torch.Tensor:
+    def hourly_local(self, day: torch.Tensor, step: torch.Tensor, state, windows) -> torch.Tensor:
         """Local scalars ``[B, n, k]`` in hourly mode."""
-        b, n = state.e_ev_kwh.shape
-        values = {
-            "grid_cost_position": lambda: (
-                self._cost_position.index_select(0, day * (self.tables.n_steps + 1) + step).unsqueeze(-1).expand(b, n)
-            ),
-            "time_of_day": lambda: (step.to(state.e_ev_kwh.dtype) / self.tables.n_steps).unsqueeze(-1).expand(b, n),
-            "ev_energy": lambda: state.e_ev_kwh * self._inv_capacity,
-            "ev_plugged_now": lambda: plugged,
-            "ev_delta_min": lambda: windows.ev_delta_min_kwh * self._ev_step_scale,
-            "ev_delta_max": lambda: windows.ev_delta_max_kwh * self._ev_step_scale,
-            "t_mass": lambda: (state.t_mass_degc - 18.0) / 2.0,
-            "heat_min": lambda: windows.heat_min_kwh * self._heat_scale,
-            "heat_max": lambda: windows.heat_max_kwh * self._heat_scale,
-            "flex_queue": lambda: windows.flex_max_kwh * self._flex_scale,
-            "flex_due": lambda: windows.flex_min_kwh * self._flex_scale,
-        }
-        return torch.stack([values[name]() for name in self.local_names], dim=-1)
+        c = self.tables.constants
+        b, n = day.shape[0], self.tables.n_homes
+        dtype, device = self.tables.dtype, self.tables.device
+
+        def feature(name: str) -> torch.Tensor:
+            if name == "grid_cost_position":
+                return (
+                    self._cost_position.index_select(0, day * (self.tables.n_steps + 1) + step)
+                    .unsqueeze(-1)
+                    .expand(b, n)
+                )
+            if name == "time_of_day":
+                return (step.to(dtype) / self.tables.n_steps).unsqueeze(-1).expand(b, n)
+            if name in self._hourly:
+                return self._hourly[name](state, windows, c)
+            return torch.zeros(b, n, dtype=dtype, device=device)  # a device no home of the fleet has
+
+        return torch.stack([feature(name) for name in self.local_names], dim=-1)
 
     def day_local(self, day: torch.Tensor) -> torch.Tensor:
         """Local scalars ``[B, n, k]`` in day-ahead mode."""

@@ -1,8 +1,8 @@
-"""Rollouts, baselines and savings metrics (model.md §9)."""
+"""Rollouts, the policies that are not learned (baselines, plans, given decisions) and savings metrics (model.md §9)."""
 
-from local_flex.evaluation.baselines import BASELINES, BaselinePolicy, ConstantPolicy
 from local_flex.evaluation.evaluate import baseline_summaries, evaluate_policy
 from local_flex.evaluation.metrics import CostSummary, EvaluationReport, savings_per_home_month
+from local_flex.evaluation.policies import BASELINES, BaselinePolicy, ConstantPolicy, DecisionPolicy, PlanPolicy
 from local_flex.evaluation.rollout import COST_KEYS, run_policy
 
 __all__ = [
@@ -11,7 +11,9 @@ __all__ = [
     "BaselinePolicy",
     "ConstantPolicy",
     "CostSummary",
+    "DecisionPolicy",
     "EvaluationReport",
+    "PlanPolicy",
     "baseline_summaries",
     "evaluate_policy",
     "run_policy",

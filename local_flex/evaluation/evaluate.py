@@ -8,8 +8,8 @@ import torch
 from tensordict import TensorDictBase
 
 from local_flex.envs.observations import ObservationConfig
-from local_flex.evaluation.baselines import BaselinePolicy
 from local_flex.evaluation.metrics import CostSummary, EvaluationReport
+from local_flex.evaluation.policies import BaselinePolicy
 from local_flex.evaluation.rollout import run_policy
 from local_flex.scenario.params import SystemParams
 

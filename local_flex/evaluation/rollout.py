@@ -8,7 +8,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
-from local_flex.envs.flex_env import HOME_INFO_KEYS, SYSTEM_INFO_KEYS, FlexEnv
+from local_flex.envs.flex_env import SYSTEM_INFO_KEYS, FlexEnv
 from local_flex.envs.observations import ObservationConfig
 from local_flex.scenario.params import SystemParams
 
@@ -73,10 +73,11 @@ def _run_chunk(env: FlexEnv, policy, trajectory: bool) -> TensorDict:
         system = torch.stack(system_info, dim=-1)
     b, n = env.batch_size[0], env.n_homes
     system_t = {k: system.get(k) for k in SYSTEM_INFO_KEYS}  # [B, T]
-    homes_t = {k: homes.get(k) for k in HOME_INFO_KEYS}  # [B, n, T]
+    homes_t = {k: homes.get(k) for k in env.home_info_keys}  # [B, n, T]
     day = {k: system_t[k].sum(time_dim) for k in COST_KEYS if k != "total_gbp"}
     day["total_gbp"] = day["grid_gbp"] + day["distribution_gbp"] + day["storage_gbp"]
-    day["heat_conflicts"] = homes_t["heat_conflict"].sum((-1, -2))
+    conflicts = homes_t.get("heat_conflict")
+    day["heat_conflicts"] = conflicts.sum((-1, -2)) if conflicts is not None else torch.zeros(b, dtype=torch.int64)
     day["homes"] = TensorDict(
         {k: homes_t[k].sum(time_dim) for k in ("distribution_gbp", "storage_gbp", "p_net_kwh")},
         batch_size=(b, n),

@@ -3,11 +3,10 @@
 - :class:`DayProblem` (:mod:`.problem`): the DPP cvxpy model, compiled once per parameter set;
 - :func:`solve_days` (:mod:`.solve`): the batch API (the optimum's costs as a ``CostSummary``, the savings bound:
   :func:`local_flex.evaluation.evaluate.optimum_summary`, since optim does not import evaluation);
-- :func:`replay`, :class:`OptimumPolicy`, :class:`DemonstrationStore` (:mod:`.demonstrations`): the inverse
-  translation into agent actions and the on-disk demonstration store.
+- :func:`realise_days` (:mod:`.solve`): given decisions through the system's step physics.
 
-Names are imported lazily, so that worker processes that only need :mod:`.problem` (numpy, scipy, cvxpy) do not
-import torch.
+The demonstrations built from the optimum (a training concern) live in :mod:`local_flex.training.demonstrations`.
+Names are imported lazily.
 """
 
 from __future__ import annotations
@@ -17,20 +16,15 @@ import importlib
 _EXPORTS = {
     "DayProblem": "problem",
     "DaySolution": "problem",
-    "ProblemStructure": "problem",
+    "ProblemStructure": "data",
     "SolverFailure": "problem",
     "DEFAULT_SOLVER": "problem",
     "problem_structure": "data",
     "day_data": "data",
     "solve_days": "solve",
     "check_days": "solve",
+    "realise_days": "solve",
     "InfeasibleDayError": "solve",
-    "OptimumPolicy": "demonstrations",
-    "DemonstrationStore": "demonstrations",
-    "build_demonstrations": "demonstrations",
-    "replay": "demonstrations",
-    "replay_errors": "demonstrations",
-    "content_key": "demonstrations",
 }
 
 __all__ = sorted(_EXPORTS)

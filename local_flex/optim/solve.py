@@ -17,7 +17,6 @@ Examples:
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import multiprocessing as mp
@@ -31,34 +30,21 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tqdm.auto import tqdm
 
-from local_flex.envs.day_tables import HOME_CHANNELS, DayTables
-from local_flex.envs.step import Decisions, HomeState
-from local_flex.optim.data import day_data, float64_tables, one_day, problem_structure
-from local_flex.optim.problem import (
-    DEFAULT_SOLVER,
-    DayProblem,
-    DaySolution,
-    ProblemStructure,
-    SolverFailure,
-    worker_init,
-    worker_solve,
-)
-from local_flex.physics import balance, costs, ev, thermal
+from local_flex.optim.data import ProblemStructure, day_data, one_day, problem_structure
+from local_flex.optim.problem import DEFAULT_SOLVER, DayProblem, DaySolution, SolverFailure, worker_init, worker_solve
+from local_flex.physics import ev, thermal
 from local_flex.scenario import schema
 from local_flex.scenario.params import SystemParams
 from local_flex.scenario.validation import ScenarioError, validate_scenario
+from local_flex.system import DayTables, SystemModel, build_day_tables, compile_system, params_fingerprint
 
 logger = logging.getLogger(__name__)
 
 COST_KEYS = ("total_gbp", "grid_gbp", "bill_gbp", "emissions_gbp", "distribution_gbp", "storage_gbp")
 """Per-day cost keys, the same as :data:`local_flex.evaluation.rollout.COST_KEYS` (tested)."""
 SYSTEM_INFO_KEYS = ("grid_import_kwh", "grid_gbp", "bill_gbp", "emissions_gbp", "distribution_gbp", "storage_gbp")
-DECISION_KEYS = Decisions._fields
-STATE_KEYS = HomeState._fields
 FAMILIES = ("EV battery", "comfort")
 """Constraint families an infeasible day is attributed to (flexible load is always feasible)."""
-SIMULTANEOUS_TOL_KWH = 1e-6
-"""Charge and discharge in the same step below this [kWh] are solver noise and are netted."""
 PROGRESS_MIN_DAYS = 20
 """With ``progress=None`` a progress bar is shown for batches of at least this many days."""
 
@@ -157,13 +143,15 @@ def comfort_check(tables: DayTables, params: SystemParams) -> tuple[list[tuple[i
         description)`` in row-major order, and ``provable`` ``[n]`` (bool): whether the argument above holds for
         the home (where it does not, a conflict is only a suspicion and the solver decides).
     """
-    c = tables.constants
     n_days, n_steps, n = tables.n_days, tables.n_steps, tables.n_homes
-    provable = (c.k_mass - c.gain_mass_per_kwh * c.k_air / c.gain_air_per_kwh) >= 0
-    t_mass = c.t_mass_initial_degc.expand(n_days, n).clone()
+    if not tables.model.has("heating"):
+        return [], torch.ones(n, dtype=torch.bool)
+    c = tables.constants
+    provable = (c["k_mass"] - c["gain_mass_per_kwh"] * c["k_air"] / c["gain_air_per_kwh"]) >= 0
+    t_mass = c["t_mass_initial_degc"].expand(n_days, n).clone()
     first = torch.full((n_days, n), -1, dtype=torch.int64)
     info: dict[tuple[int, int], str] = {}
-    idx = {name: HOME_CHANNELS.index(name) for name in HOME_CHANNELS}
+    idx = {name: tables.channels.index(name) for name in tables.channels}
     for t in range(n_steps):
         rows = tables.home[:, t]  # [D, K, n]
 
@@ -177,19 +165,19 @@ def comfort_check(tables: DayTables, params: SystemParams) -> tuple[list[tuple[i
             ch("t_lower_degc"),
             ch("t_upper_degc"),
             ch("t_mass_ceiling_next_degc"),
-            c.k_mass,
-            c.k_air,
-            c.gain_mass_per_kwh,
-            c.gain_air_per_kwh,
-            c.has_heating,
+            c["k_mass"],
+            c["k_air"],
+            c["gain_mass_per_kwh"],
+            c["gain_air_per_kwh"],
+            c["has_heating"],
         )
         new = conflict & (first < 0)
         if new.any():
             for d, i in new.nonzero().tolist():
                 first[d, i] = t
                 h_upper = min(
-                    float((ch("t_upper_degc")[d, i] - t_air_free[d, i]) / c.gain_air_per_kwh[i]),
-                    float((ch("t_mass_ceiling_next_degc")[d, i] - t_mass_free[d, i]) / c.gain_mass_per_kwh[i]),
+                    float((ch("t_upper_degc")[d, i] - t_air_free[d, i]) / c["gain_air_per_kwh"][i]),
+                    float((ch("t_mass_ceiling_next_degc")[d, i] - t_mass_free[d, i]) / c["gain_mass_per_kwh"][i]),
                 )
                 info[(d, i)] = (
                     f"at step {t} ({_clock(t, params.dt_h)}) the least heating that keeps the air at or above "
@@ -197,13 +185,13 @@ def comfort_check(tables: DayTables, params: SystemParams) -> tuple[list[tuple[i
                     f"the most that keeps it at or below T_UB = {float(ch('t_upper_degc')[d, i]):.2f} degC now "
                     f"and at every later step ({max(h_upper, 0.0):.4g} kWh)"
                 )
-        t_mass = t_mass_free + c.gain_mass_per_kwh * h_min
+        t_mass = t_mass_free + c["gain_mass_per_kwh"] * h_min
     conflicts = [(d, i, int(first[d, i]), info[(d, i)]) for d, i in (first >= 0).nonzero().tolist()]
     return conflicts, provable
 
 
 def check_days(scenario: TensorDictBase, params: SystemParams) -> tuple[DayTables, dict[int, tuple[int, int, str]]]:
-    """Validate ``scenario`` and check that every day has a feasible schedule.
+    """Validate ``scenario``, build its float64 day tables and check that every day has a feasible schedule.
 
     Returns:
         The float64 day tables and the unproven comfort suspicions ``{day: (home, step, description)}``
@@ -215,7 +203,7 @@ def check_days(scenario: TensorDictBase, params: SystemParams) -> tuple[DayTable
         ScenarioError: any other problem with the scenario.
     """
     _validate(scenario, params)
-    tables = float64_tables(scenario, params)
+    tables = build_day_tables(scenario, compile_system(params), dtype=torch.float64, device="cpu")
     conflicts, provable = comfort_check(tables, params)
     suspects: dict[int, tuple[int, int, str]] = {}
     proven = [x for x in conflicts if bool(provable[x[1]])]
@@ -239,11 +227,6 @@ def check_days(scenario: TensorDictBase, params: SystemParams) -> tuple[DayTable
 # ---------------------------------------------------------------------- problem cache and solving
 _PROBLEMS: OrderedDict[str, DayProblem] = OrderedDict()
 _MAX_CACHED_PROBLEMS = 4
-
-
-def params_fingerprint(params: SystemParams) -> str:
-    """A canonical JSON text of every parameter value (floats in full precision)."""
-    return json.dumps(dataclasses.asdict(params), sort_keys=True, default=list)
 
 
 def get_problem(
@@ -378,7 +361,7 @@ def solve_days(
     n_days = int(scenario.batch_size[0])
     tables, suspects = check_days(scenario, params)
     structure = problem_structure(params)
-    data = day_data(tables, params, structure)
+    data = day_data(tables, structure)
     workers = _worker_count(n_workers, n_days)
     show = n_days >= PROGRESS_MIN_DAYS if progress is None else bool(progress)
     try:
@@ -412,7 +395,7 @@ def solve_days(
                 "try solver_opts (e.g. tighter tolerances) or another solver"
             )
         raise SolverFailure(f"day {err.day}: {err}{hint}", err.status, err.day) from err
-    out = assemble(tables, params, solutions)
+    out = assemble(tables, solutions)
     logger.info(
         "solved %d days of %d homes in %.2f s (%d worker(s))",
         n_days,
@@ -424,89 +407,45 @@ def solve_days(
 
 
 # ---------------------------------------------------------------------- decisions -> states and costs
-def assemble(tables: DayTables, params: SystemParams, solutions: list[DaySolution]) -> TensorDict:
-    """States and costs of the optimal decisions, computed with the environment's physics (float64)."""
-    f64 = torch.float64
+def realise_days(tables: DayTables, primaries: dict[str, torch.Tensor]) -> TensorDict:
+    """Run given primary decisions (``[days, n, T]`` each, by key) through the system's step physics.
 
-    def stack(key: str) -> torch.Tensor:
-        return torch.as_tensor(np.stack([getattr(s, key) for s in solutions]), dtype=f64)  # [D, n, T]
-
-    b_in, b_out = stack("b_in_kwh"), stack("b_out_kwh")
-    # Interior-point noise leaves ~1e-8 kWh charged and discharged at once; only the net change is meant there.
-    both = torch.minimum(b_in, b_out)
-    both = torch.where(both <= SIMULTANEOUS_TOL_KWH, both, torch.zeros_like(both))
-    b_in, b_out = b_in - both, b_out - both
-    heat, served = stack("heat_kwh"), stack("flex_served_kwh")
+    Each step computes the windows from the state and realises the decisions exactly as the environment does
+    (:meth:`local_flex.system.SystemModel.realise`), so the states, decisions and costs are what the environment
+    would produce for them. Returns the layout of :func:`solve_days` without its solver diagnostics.
+    """
+    model: SystemModel = tables.model
     c = tables.constants
-    n_days, n, n_steps = b_in.shape
-    plugged = tables.home_channel("plugged") > 0.5
-    driving = tables.home_channel("driving_kwh")
-    delta = torch.where(plugged, b_in - b_out, -driving)
-    consumption = tables.home_channel("fixed_kwh") + served
-    p_net = balance.home_net_import(
-        consumption,
-        heat,
-        b_in,
-        b_out,
-        tables.home_channel("pv_kwh"),
-        c.eta_charge.unsqueeze(-1),
-        c.eta_discharge.unsqueeze(-1),
-    )
-    e_ev = torch.cat([c.e_initial_kwh.expand(n_days, n).unsqueeze(-1), delta], -1).cumsum(-1)
-    free_mass, free_air = tables.home_channel("free_mass_degc"), tables.home_channel("free_air_degc")
-    t_mass = [c.t_mass_initial_degc.expand(n_days, n)]
-    t_air = []
+    n_days, n, n_steps = tables.n_days, tables.n_homes, tables.n_steps
+    days = torch.arange(n_days)
+    state = model.initial_state(c, n_days)
+    states = [state]
+    steps = []
     for t in range(n_steps):
-        t_air.append(c.k_air * t_mass[-1] + free_air[..., t] + c.gain_air_per_kwh * heat[..., t])
-        t_mass.append(c.k_mass * t_mass[-1] + free_mass[..., t] + c.gain_mass_per_kwh * heat[..., t])
-    flex_cum = torch.cat([torch.zeros(n_days, n, 1, dtype=f64), served.cumsum(-1)], -1)
-    price, carbon_cost = tables.system[..., 0], tables.system[..., 1]  # [D, T]
-    grid = params.grid
-    step_cost = costs.step_costs(
-        p_net.transpose(1, 2),
-        (b_in + b_out + driving).transpose(1, 2),
-        price,
-        carbon_cost,
-        grid.c_distribution_gbp_per_kwh,
-        grid.c_storage_gbp_per_kwh,
-        grid.eps_grid_per_kwh,
+        step = torch.full((n_days,), t, dtype=torch.int64)
+        row = tables.step_row(days, step)
+        windows = model.windows(state, row, c)
+        at = {k: v[..., t].to(tables.dtype) for k, v in primaries.items()}
+        state, decisions, wear = model.realise(at, windows, state, row, c)
+        cost = model.costs(decisions, wear, tables.system_rows(days, step))
+        states.append(state)
+        steps.append((decisions, windows, cost))
+
+    def over_time(dicts: list[dict]) -> dict:
+        return {k: torch.stack([d[k] for d in dicts], -1) for k in dicts[0]}
+
+    system_t = over_time([{"grid_import_kwh": d["p_net_kwh"].sum(-1), **cost.system} for d, _, cost in steps])
+    system_t = {k: system_t[k] for k in SYSTEM_INFO_KEYS}
+    homes_t = over_time([{**d, **cost.homes} for d, _, cost in steps])
+    conflicts = (
+        over_time([{"heat_conflict": w["heat_conflict"]} for _, w, _ in steps])["heat_conflict"]
+        if model.has("heating")
+        else torch.zeros(n_days, n, n_steps, dtype=torch.bool)
     )
-    system_t = {
-        "grid_import_kwh": p_net.sum(1),
-        "grid_gbp": step_cost.grid_gbp,
-        "bill_gbp": step_cost.bill_gbp,
-        "emissions_gbp": step_cost.emissions_gbp,
-        "distribution_gbp": step_cost.distribution_gbp,
-        "storage_gbp": step_cost.storage_gbp,
-    }
-    decisions = {
-        "ev_delta_kwh": delta,
-        "b_in_kwh": b_in,
-        "b_out_kwh": b_out,
-        "heat_kwh": heat,
-        "flex_served_kwh": served,
-        "consumption_kwh": consumption,
-        "p_net_kwh": p_net,
-        "t_air_degc": torch.stack(t_air, -1),
-    }
-    homes_t = dict(decisions)
-    homes_t["heat_conflict"] = torch.zeros(n_days, n, n_steps, dtype=torch.bool)
-    homes_t["distribution_gbp"] = step_cost.home_distribution_gbp.transpose(1, 2)
-    homes_t["storage_gbp"] = step_cost.home_storage_gbp.transpose(1, 2)
+    homes_t["heat_conflict"] = conflicts
     day = {k: system_t[k].sum(-1) for k in COST_KEYS if k != "total_gbp"}
     day["total_gbp"] = day["grid_gbp"] + day["distribution_gbp"] + day["storage_gbp"]
-    day["heat_conflicts"] = torch.zeros(n_days, dtype=torch.int64)
-    driving_cost = grid.c_storage_gbp_per_kwh * driving.sum((-1, -2))
-    day["objective_gbp"] = torch.tensor([s.objective_gbp for s in solutions], dtype=f64) + driving_cost
-    day["solve_time_s"] = torch.tensor([s.solve_time_s for s in solutions], dtype=f64)
-    day["simultaneous_kwh"] = torch.minimum(b_in, b_out).sum((-1, -2))
-    simultaneous = day["simultaneous_kwh"] > 0
-    if simultaneous.any():
-        logger.warning(
-            "the optimum charges and discharges at once on %d day(s) (very negative prices); the "
-            "environment applies the net change (docs/optimisation.md)",
-            int(simultaneous.sum()),
-        )
+    day["heat_conflicts"] = conflicts.sum((-1, -2))
     day["homes"] = TensorDict(
         {k: homes_t[k].sum(-1) for k in ("distribution_gbp", "storage_gbp", "p_net_kwh")}, batch_size=(n_days, n)
     )
@@ -514,7 +453,30 @@ def assemble(tables: DayTables, params: SystemParams, solutions: list[DaySolutio
     trajectory["homes"] = TensorDict(homes_t, batch_size=(n_days, n))
     day["trajectory"] = TensorDict(trajectory, batch_size=(n_days,))
     day["state"] = TensorDict(
-        {"e_ev_kwh": e_ev, "t_mass_degc": torch.stack(t_mass, -1), "flex_served_kwh": flex_cum},
-        batch_size=(n_days, n),
+        {k: torch.stack([s[k] for s in states], -1) for k in model.state_keys}, batch_size=(n_days, n)
     )
     return TensorDict(day, batch_size=(n_days,))
+
+
+def assemble(tables: DayTables, solutions: list[DaySolution]) -> TensorDict:
+    """States and costs of the optimal decisions through the environment's physics (float64), with the solver's
+    diagnostics (``objective_gbp``, ``solve_time_s``, ``simultaneous_kwh``)."""
+    f64 = torch.float64
+    primaries = {
+        key: torch.as_tensor(np.stack([s.primaries[key] for s in solutions]), dtype=f64)
+        for key in tables.model.primary_keys
+    }
+    out = realise_days(tables, primaries)
+    driving = tables.home_channel("driving_kwh").sum((-1, -2)) if tables.model.has("ev") else 0.0
+    driving_cost = tables.model.params.grid.c_storage_gbp_per_kwh * driving
+    out["objective_gbp"] = torch.tensor([s.objective_gbp for s in solutions], dtype=f64) + driving_cost
+    out["solve_time_s"] = torch.tensor([s.solve_time_s for s in solutions], dtype=f64)
+    out["simultaneous_kwh"] = torch.tensor([s.simultaneous_kwh for s in solutions], dtype=f64)
+    simultaneous = out["simultaneous_kwh"] > 0
+    if simultaneous.any():
+        logger.warning(
+            "the optimum charges and discharges at once on %d day(s) (very negative prices); the "
+            "environment applies the net change (docs/optimisation.md)",
+            int(simultaneous.sum()),
+        )
+    return out

@@ -291,6 +291,10 @@ _HOME_OUTPUTS = (
     "p_net_kwh",
     "distribution_gbp",
     "storage_gbp",
+    "e_battery_kwh",
+    "battery_delta_min_kwh",
+    "battery_delta_max_kwh",
+    "battery_delta_kwh",
 )
 _STEP_OUTPUTS = (
     "grid_import_kwh",
@@ -389,7 +393,23 @@ class _Home:
             self.cum_arrived.append(arrived)
             self.cum_due.append(due)
 
+        # --- Home battery (model.md "Home battery"): always connected, never driven, back to its initial energy at
+        # the end of the day; its bounds are the EV recursion with the battery plugged in at every step.
+        self.hb_cap = fields["battery_e_capacity_kwh"][i]
+        self.hb_e0 = fields["battery_soc_initial_pu"][i] * self.hb_cap
+        self.hb_floor = fields["battery_soc_min_pu"][i] * self.hb_cap
+        self.hb_cmax = fields["battery_p_charge_max_kw"][i] * dt_h
+        self.hb_dmax = fields["battery_p_discharge_max_kw"][i] * dt_h
+        self.hb_eta_ch = fields["battery_eta_charge"][i]
+        self.hb_eta_dis = fields["battery_eta_discharge"][i]
+        self.hb_wear = fields["battery_c_degradation_gbp_per_kwh"][i]
+        always, none = [True] * n_steps, [0.0] * n_steps
+        self.hb_end_min, self.hb_end_max, _, _ = ev_bounds(
+            always, none, self.hb_cap, self.hb_e0, self.hb_floor, self.hb_cmax, self.hb_dmax
+        )
+
         # --- State at the start of the day.
+        self.hb_e = self.hb_e0
         self.e = self.e0  # E[0] = E0
         self.t_mass = fields["t_mass_initial_degc"][i]  # T_m[0]
         self.served = 0.0  # S: flexible energy served so far
@@ -428,8 +448,9 @@ def simulate_day(params: SystemParams, day: Mapping[str, Any], actions: Any) -> 
         day: plain inputs: ``price_gbp_per_kwh``, ``carbon_g_per_kwh``, ``t_out_degc`` and optionally
             ``solar_gain_w`` (default 0), each ``[T]``; ``homes``: a list of ``n`` dicts with ``demand_kwh``,
             ``pv_kwh``, ``ev_plugged`` (bool) and ``ev_driving_kwh``, each ``[T]``.
-        actions: ``actions[t][i] = (a_bat, a_heat, a_flex)`` (clamped into ``[-1, 1] x [0, 1] x [0, 1]``), or
-            ``"inflexible"`` / ``"comfort_matched"`` for the baselines (model.md "Baselines").
+        actions: ``actions[t][i] = (a_bat, a_heat, a_flex)`` or ``(a_bat, a_heat, a_flex, a_home_battery)``
+            (clamped into ``[-1, 1] x [0, 1] x [0, 1] x [-1, 1]``; without the fourth, the home battery takes no
+            optional action), or ``"inflexible"`` / ``"comfort_matched"`` for the baselines (model.md "Baselines").
 
     Returns:
         A dict of lists: per home and step ``[n][T]`` the state, windows, decisions and per-home costs
@@ -465,7 +486,8 @@ def simulate_day(params: SystemParams, day: Mapping[str, Any], actions: Any) -> 
 
     out: dict[str, Any] = {key: [[] for _ in range(n_homes)] for key in _HOME_OUTPUTS}
     system: dict[str, list] = {key: [] for key in _STEP_OUTPUTS}
-    used_actions: list[list[tuple[float, float, float]]] = []
+    used_actions: list[list[tuple[float, ...]]] = []
+    any_battery = any(h.hb_cap > 0 for h in homes)
 
     for t in range(n_steps):
         if baseline is None:
@@ -473,16 +495,21 @@ def simulate_day(params: SystemParams, day: Mapping[str, Any], actions: Any) -> 
                 raise ValueError(f"actions[{t}] has {len(actions[t])} homes, expected n = {n_homes}")
         step_actions = []
         p_net = []
-        throughput = 0.0
+        storage_total = 0.0
         exports = 0.0
         for i, home in enumerate(homes):
             if baseline is None:
-                a_bat, a_heat, a_flex = (float(a) for a in actions[t][i])
+                given = [float(a) for a in actions[t][i]]
+                if len(given) not in (3, 4):
+                    raise ValueError(f"actions[{t}][{i}] has {len(given)} values, expected 3 or 4")
+                a_bat, a_heat, a_flex = given[:3]
+                a_hb = given[3] if len(given) == 4 else 0.0
                 # Values outside the action box are clamped (model.md "Actions and modes").
-                a_bat, a_heat, a_flex = (
+                a_bat, a_heat, a_flex, a_hb = (
                     _clamp(a_bat, -1.0, 1.0),
                     _clamp(a_heat, 0.0, 1.0),
                     _clamp(a_flex, 0.0, 1.0),
+                    _clamp(a_hb, -1.0, 1.0),
                 )
 
             # --- EV: window of the change this step (model.md "EV battery").
@@ -547,14 +574,34 @@ def simulate_day(params: SystemParams, day: Mapping[str, Any], actions: Any) -> 
             consumption = home.fixed[t] + served
             home.served += served
 
+            # --- Home battery: the EV's two-sided map over its own window (model.md "Home battery").
+            hb_e = home.hb_e
+            hb_min = max(home.hb_end_min[t] - hb_e, -home.hb_dmax)
+            hb_max = max(min(home.hb_end_max[t] - hb_e, home.hb_cmax), hb_min)
+            if baseline is None:
+                hb_delta = _two_sided(a_hb, hb_min, hb_max)
+            else:
+                hb_delta = _clamp(0.0, hb_min, hb_max)  # the baselines take no optional battery action
+                a_hb = _two_sided_inverse(hb_delta, hb_min, hb_max)
+            hb_in, hb_out = max(hb_delta, 0.0), max(-hb_delta, 0.0)
+            home.hb_e = hb_e + hb_delta
+
             # --- Home balance (model.md "Home balance").
-            p = consumption + heat + b_in / home.eta_ch - home.eta_dis * b_out - home.pv[t]
+            p = (
+                consumption
+                + heat
+                + b_in / home.eta_ch
+                - home.eta_dis * b_out
+                + hb_in / home.hb_eta_ch
+                - home.hb_eta_dis * hb_out
+                - home.pv[t]
+            )
             home_distribution = grid.c_distribution_gbp_per_kwh * max(-p, 0.0)
-            home_storage = grid.c_storage_gbp_per_kwh * (b_in + b_out + home.drive[t])
+            home_storage = grid.c_storage_gbp_per_kwh * (b_in + b_out + home.drive[t]) + home.hb_wear * (hb_in + hb_out)
             p_net.append(p)
             exports += max(-p, 0.0)
-            throughput += b_in + b_out + home.drive[t]
-            step_actions.append((a_bat, a_heat, a_flex))
+            storage_total += home_storage
+            step_actions.append((a_bat, a_heat, a_flex, a_hb) if any_battery else (a_bat, a_heat, a_flex))
 
             rec = {
                 "e_ev_kwh": e,
@@ -576,6 +623,10 @@ def simulate_day(params: SystemParams, day: Mapping[str, Any], actions: Any) -> 
                 "p_net_kwh": p,
                 "distribution_gbp": home_distribution,
                 "storage_gbp": home_storage,
+                "e_battery_kwh": hb_e,
+                "battery_delta_min_kwh": hb_min,
+                "battery_delta_max_kwh": hb_max,
+                "battery_delta_kwh": hb_delta,
             }
             for key in _HOME_OUTPUTS:
                 out[key][i].append(rec[key])
@@ -590,7 +641,7 @@ def simulate_day(params: SystemParams, day: Mapping[str, Any], actions: Any) -> 
         emissions = cc * (g + loss)
         grid_cost = bill + emissions  # = C_g g + eps max(C_g, 0) g^2
         distribution = grid.c_distribution_gbp_per_kwh * exports
-        storage = grid.c_storage_gbp_per_kwh * throughput
+        storage = storage_total
         for key, value in (
             ("grid_import_kwh", g),
             ("grid_gbp", grid_cost),
@@ -611,6 +662,7 @@ def simulate_day(params: SystemParams, day: Mapping[str, Any], actions: Any) -> 
     result.update(system)
     result["e_ev_end_kwh"] = [h.e for h in homes]
     result["t_mass_end_degc"] = [h.t_mass for h in homes]
+    result["e_battery_end_kwh"] = [h.hb_e for h in homes]
     result["total_cost_gbp"] = -sum(system["reward"])
     result["actions"] = used_actions
     return result

@@ -121,6 +121,27 @@ class PVParams:
 
 
 @dataclass(frozen=True)
+class BatteryParams:
+    """Stationary home battery (a fourth device of the device table). A capacity of 0 means no battery (the
+    default, so that a fleet without batteries has no battery action)."""
+
+    e_capacity_kwh: PerHome = 0.0
+    soc_initial_pu: PerHome = 0.5
+    """State of charge at the start of the day, and the end-of-day target (days stay independent)."""
+    soc_min_pu: PerHome = 0.1
+    """Floor of the stored energy at the end of every step."""
+    p_charge_max_kw: PerHome = 5.0
+    """Energy into the battery per hour."""
+    p_discharge_max_kw: PerHome = 5.0
+    """Decrease of stored energy per hour."""
+    eta_charge: PerHome = 0.9487
+    eta_discharge: PerHome = 0.9487
+    """One-way efficiencies (round trip 0.9)."""
+    c_degradation_gbp_per_kwh: PerHome = 0.02
+    """Wear cost per kWh of throughput (energy in plus energy out)."""
+
+
+@dataclass(frozen=True)
 class GridParams:
     """System-level costs (model.md §3)."""
 
@@ -172,6 +193,7 @@ _RANGES: dict[str, tuple[float, bool, float, bool]] = {
     "c_distribution_gbp_per_kwh": (0.0, True, math.inf, False),
     "c_storage_gbp_per_kwh": (0.0, True, math.inf, False),
     "eps_grid_per_kwh": (0.0, True, math.inf, False),
+    "c_degradation_gbp_per_kwh": (0.0, True, math.inf, False),
     "preheat_window_h": (0.0, True, 24.0, True),
     "window_h": (0.0, True, 24.0, True),
 }
@@ -245,6 +267,7 @@ class SystemParams:
     comfort: ComfortParams = field(default_factory=ComfortParams)
     flex: FlexParams = field(default_factory=FlexParams)
     pv: PVParams = field(default_factory=PVParams)
+    battery: BatteryParams = field(default_factory=BatteryParams)
     grid: GridParams = field(default_factory=GridParams)
 
     def __post_init__(self) -> None:
@@ -301,20 +324,29 @@ class SystemParams:
         return _steps("comfort.preheat_window_h", self.comfort.preheat_window_h, self.dt_h)
 
     def _validated_home_fields(self) -> dict[str, list]:
+        """Per-home values of every per-home field, validated (computed once, in ``__post_init__``).
+
+        Keys are the field names; the battery's carry the prefix ``battery_`` (its names repeat the EV's).
+        """
+        cached = self.__dict__.get("_home_fields")
+        if cached is not None:
+            return {k: list(v) for k, v in cached.items()}
         values: dict[str, list] = {}
-        for group_name in ("ev", "building", "comfort", "flex", "pv"):
+        for group_name in _HOME_GROUPS:
             group = getattr(self, group_name)
+            prefix = _FLAT_PREFIX.get(group_name, "")
             for f in dataclasses.fields(group):
                 if f.name in ("high_periods_h", "preheat_window_h", "window_h"):
                     continue
-                values[f.name] = _per_home_values(
+                values[prefix + f.name] = _per_home_values(
                     f"{group_name}.{f.name}",
                     f.name,
                     getattr(group, f.name),
                     self.n_homes,
                     boolean=f.name == "has_heating",
                 )
-        return values
+        object.__setattr__(self, "_home_fields", values)
+        return {k: list(v) for k, v in values.items()}
 
     def _check_building(self) -> None:
         values = self._validated_home_fields()
@@ -345,7 +377,21 @@ class SystemParams:
         ]
 
     def home_tensors(self, dtype: torch.dtype = torch.float32, device: torch.device | str = "cpu") -> TensorDict:
-        """Per-home parameters as a TensorDict of batch size ``[n_homes]`` (keys: docs/nomenclature.md)."""
+        """Per-home parameters as a TensorDict of batch size ``[n_homes]`` (keys: docs/nomenclature.md).
+
+        Computed once in float64 (the parameters are validated once, at construction); each call returns a
+        copy cast to ``dtype`` on ``device``.
+        """
+        cached = self.__dict__.get("_home_tensors")
+        if cached is None:
+            cached = self._build_home_tensors()
+            object.__setattr__(self, "_home_tensors", cached)
+        floats = {k: val.to(dtype) for k, val in cached.items() if val.is_floating_point()}
+        out = cached.clone()
+        out.update(floats)
+        return out.to(device)
+
+    def _build_home_tensors(self) -> TensorDict:
         v = self._validated_home_fields()
         n, dt = self.n_homes, self.dt_h
 
@@ -377,12 +423,18 @@ class SystemParams:
                 "t_upper_degc": t_upper,
                 "flexible_share_pu": t("flexible_share_pu"),
                 "p_peak_kwp": t("p_peak_kwp"),
+                "battery_e_capacity_kwh": t("battery_e_capacity_kwh"),
+                "battery_e_initial_kwh": t("battery_e_capacity_kwh") * t("battery_soc_initial_pu"),
+                "battery_e_min_kwh": t("battery_e_capacity_kwh") * t("battery_soc_min_pu"),
+                "battery_e_charge_max_kwh": t("battery_p_charge_max_kw") * dt,
+                "battery_e_discharge_max_kwh": t("battery_p_discharge_max_kw") * dt,
+                "battery_eta_charge": t("battery_eta_charge"),
+                "battery_eta_discharge": t("battery_eta_discharge"),
+                "battery_c_degradation_gbp_per_kwh": t("battery_c_degradation_gbp_per_kwh"),
             },
             batch_size=[n],
         )
-        floats = {k: val.to(dtype) for k, val in out.items() if val.is_floating_point()}
-        out.update(floats)
-        return out.to(device)
+        return out
 
     # ------------------------------------------------------------------ construction from configs
     @classmethod
@@ -423,8 +475,13 @@ _GROUPS = {
     "comfort": ComfortParams,
     "flex": FlexParams,
     "pv": PVParams,
+    "battery": BatteryParams,
     "grid": GridParams,
 }
+_HOME_GROUPS = ("ev", "building", "comfort", "flex", "pv", "battery")
+"""Groups whose fields are per home."""
+_FLAT_PREFIX = {"battery": "battery_"}
+"""Prefix of a group's fields in the flat per-home dict (where its names repeat another group's)."""
 
 
 def _plain(value: Any) -> Any:

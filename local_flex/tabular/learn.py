@@ -8,8 +8,8 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import step_mdp
 
-from local_flex.envs.flex_env import FlexEnv
-from local_flex.physics import aggregate
+from local_flex.envs.flex_env import FlexEnv, state_and_windows
+from local_flex.tabular import aggregate
 from local_flex.tabular.marginal import marginal_rewards
 from local_flex.tabular.policy import LEVEL, TabularPolicy, action_for_mu, mu_breakpoints, state_index
 from local_flex.tabular.qtable import QTables
@@ -59,35 +59,29 @@ class OptimumLevels:
     """The optimum's decisions projected onto the mu levels, step by step (OIQ and OMQ act with these).
 
     Args:
+        model: the compiled system.
         decisions: the optimum's ``("trajectory", "homes")`` decisions of the environment's pool days, each
-            ``[days, n, T]``: ``ev_delta_kwh``, ``heat_kwh``, ``flex_served_kwh``.
+            ``[days, n, T]`` (every device's primary decision is read).
         n_levels: levels of mu.
     """
 
-    def __init__(self, decisions: TensorDictBase, n_levels: int):
-        self.decisions = {k: decisions.get(k) for k in ("ev_delta_kwh", "heat_kwh", "flex_served_kwh")}
+    def __init__(self, model, decisions: TensorDictBase, n_levels: int):
+        self.model = model
+        self.decisions = {k: decisions.get(k) for k in model.primary_keys}
         self.n_levels = n_levels
 
-    def levels(self, tensordict: TensorDictBase, eta_charge, eta_discharge) -> torch.Tensor:
+    def levels(self, tensordict: TensorDictBase) -> torch.Tensor:
         day = tensordict.get("day_index").reshape(-1)
         step = tensordict.get("step").reshape(-1)
-        window = tensordict.get(("agents", "window"))
-        _, net_import = mu_breakpoints(tensordict, eta_charge, eta_discharge)
+        _, windows = state_and_windows(self.model, tensordict)
+        _, net_import = mu_breakpoints(self.model, tensordict)
         dtype = net_import.dtype
         at = {
             k: v[day].gather(-1, step.view(-1, 1, 1).expand(-1, v.shape[1], 1)).squeeze(-1).to(dtype)
             for k, v in self.decisions.items()
         }
-        mu = aggregate.mu_from_decisions(
-            at["ev_delta_kwh"],
-            at["heat_kwh"],
-            at["flex_served_kwh"],
-            window.get("base_import_kwh"),
-            window.get("ev_plugged"),
-            eta_charge.to(dtype),
-            eta_discharge.to(dtype),
-            net_import,
-        )
+        c = self.model.constants_like(net_import)
+        mu = aggregate.mu_from_decisions(self.model, at, windows, c, net_import)
         return (mu * (self.n_levels - 1)).round().long()
 
 
@@ -107,7 +101,7 @@ def run_day(
     td = env.reset()
     n = env.n_homes
     feature = policy.feature_index
-    eta_c, eta_d = policy.eta_charge, policy.eta_discharge
+    model = policy.model
     policy.epsilon = epsilon
     total_reward, total_abs_td = 0.0, 0.0
     for _ in range(env.n_steps):
@@ -116,16 +110,16 @@ def run_day(
             td = policy(td)
             level = td.get(LEVEL)
         else:
-            level = optimum.levels(td, eta_c, eta_d).clamp(0, config.n_levels - 1)
-            mu = level.to(eta_c.dtype) / (config.n_levels - 1)
+            level = optimum.levels(td).clamp(0, config.n_levels - 1)
+            mu = level.to(torch.float64) / (config.n_levels - 1)
             td.set(
                 ("agents", "action"),
-                action_for_mu(td, mu, eta_c, eta_d).to(td.get(("agents", "observation", "local")).dtype),
+                action_for_mu(model, td, mu).to(td.get(("agents", "observation", "local")).dtype),
             )
         out = env.step(td)
         nxt = out.get("next")
         if config.method == "omq":
-            default = action_for_mu(td, torch.full_like(eta_c.expand(level.shape), config.default_mu), eta_c, eta_d)
+            default = action_for_mu(model, td, torch.full(level.shape, config.default_mu, dtype=torch.float64))
             reward = marginal_rewards(env, out, default.to(td.get(("agents", "action")).dtype))
         else:
             reward = (nxt.get("reward") / n).expand(level.shape)

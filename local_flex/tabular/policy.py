@@ -7,9 +7,10 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, exploration_type
 
-from local_flex.physics import aggregate
-from local_flex.physics.windows import to_signed_action, to_unit_action
+from local_flex.envs.flex_env import state_and_windows
 from local_flex.scenario.params import SystemParams
+from local_flex.system import SystemModel, compile_system
+from local_flex.tabular import aggregate
 from local_flex.tabular.qtable import QTables
 
 STATE_FEATURE = "grid_cost_position"
@@ -24,35 +25,17 @@ def state_index(tensordict: TensorDictBase, feature_index: int, n_bins: int = N_
     return (position * n_bins).long().clamp(0, n_bins - 1)
 
 
-def mu_breakpoints(tensordict: TensorDictBase, eta_charge: torch.Tensor, eta_discharge: torch.Tensor):
-    w = tensordict.get(WINDOW)
-    return aggregate.breakpoints(
-        w.get("ev_delta_min_kwh"),
-        w.get("ev_delta_max_kwh"),
-        w.get("heat_min_kwh"),
-        w.get("heat_max_kwh"),
-        w.get("flex_min_kwh"),
-        w.get("flex_max_kwh"),
-        w.get("base_import_kwh"),
-        w.get("ev_plugged"),
-        eta_charge.to(w.get("heat_min_kwh")),
-        eta_discharge.to(w.get("heat_min_kwh")),
-    )
+def mu_breakpoints(model: SystemModel, tensordict: TensorDictBase):
+    """The aggregate's breakpoints (decisions and net imports ``[B, n, 6]``) of the step in ``tensordict``."""
+    _, windows = state_and_windows(model, tensordict)
+    return aggregate.breakpoints(model, windows, model.constants_like(windows["base_import_kwh"]))
 
 
-def action_for_mu(tensordict: TensorDictBase, mu: torch.Tensor, eta_charge, eta_discharge) -> torch.Tensor:
-    """The env action ``[B, n, 3]`` whose translation gives the aggregated decisions of ``mu`` (``[B, n]``)."""
-    w = tensordict.get(WINDOW)
-    points, net_import = mu_breakpoints(tensordict, eta_charge, eta_discharge)
-    d = aggregate.decisions_from_mu(mu, points, net_import)
-    return torch.stack(
-        [
-            to_signed_action(d.ev_delta_kwh, w.get("ev_delta_min_kwh"), w.get("ev_delta_max_kwh")),
-            to_unit_action(d.heat_kwh, w.get("heat_min_kwh"), w.get("heat_max_kwh")),
-            to_unit_action(d.flex_served_kwh, w.get("flex_min_kwh"), w.get("flex_max_kwh")),
-        ],
-        -1,
-    )
+def action_for_mu(model: SystemModel, tensordict: TensorDictBase, mu: torch.Tensor) -> torch.Tensor:
+    """The env action ``[B, n, A]`` whose translation gives the aggregated decisions of ``mu`` (``[B, n]``)."""
+    _, windows = state_and_windows(model, tensordict)
+    points, net_import = aggregate.breakpoints(model, windows, model.constants_like(windows["base_import_kwh"]))
+    return model.to_action(aggregate.decisions_from_mu(mu, points, net_import), windows)
 
 
 class TabularPolicy(TensorDictModuleBase):
@@ -80,20 +63,14 @@ class TabularPolicy(TensorDictModuleBase):
         super().__init__()
         self.tables, self.feature_index, self.epsilon = tables, feature_index, epsilon
         self.generator = generator if generator is not None else torch.Generator().manual_seed(0)
-        homes = params.home_tensors(torch.float64)
-        self.register_buffer("eta_charge", homes["eta_charge"])
-        self.register_buffer("eta_discharge", homes["eta_discharge"])
+        self.model = compile_system(params)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         state = state_index(tensordict, self.feature_index)
         explore = exploration_type() in (ExplorationType.RANDOM, None)
         level = self.tables.act(state, self.epsilon if explore else 0.0, self.generator)
-        mu = level.to(self.eta_charge.dtype) / (self.tables.n_levels - 1)
-        tensordict.set(
-            ("agents", "action"),
-            action_for_mu(tensordict, mu, self.eta_charge, self.eta_discharge).to(
-                tensordict.get(("agents", "observation", "local")).dtype
-            ),
-        )
+        mu = level.to(torch.float64) / (self.tables.n_levels - 1)
+        local = tensordict.get(("agents", "observation", "local"))
+        tensordict.set(("agents", "action"), action_for_mu(self.model, tensordict, mu).to(local.dtype))
         tensordict.set(LEVEL, level)
         return tensordict

@@ -11,7 +11,6 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 
 from local_flex.envs.observations import ObservationConfig
@@ -63,27 +62,6 @@ def baseline_rewards(scenario: TensorDictBase, params: SystemParams, mode: str, 
         return -days.get("total_gbp")
     traj = days.get("trajectory")
     return -(traj.get("grid_gbp") + traj.get("distribution_gbp") + traj.get("storage_gbp"))
-
-
-class PlanPolicy(TensorDictModuleBase):
-    """Plays given actions: ``plans[day]`` (``[days, n, T, 3]``), the whole plan (day-ahead) or step ``t`` (hourly)."""
-
-    in_keys = ["day_index", "step"]
-    out_keys = [("agents", "action")]
-
-    def __init__(self, plans: torch.Tensor, mode: str):
-        super().__init__()
-        self.register_buffer("plans", plans)
-        self.mode = mode
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        day = tensordict.get("day_index").reshape(-1)
-        plan = self.plans[day]
-        if self.mode == "hourly":
-            step = tensordict.get("step").reshape(-1).clamp(max=plan.shape[2] - 1)
-            plan = plan[torch.arange(plan.shape[0], device=plan.device), :, step]
-        tensordict.set(("agents", "action"), plan.to(tensordict.get(("agents", "observation", "local")).dtype))
-        return tensordict
 
 
 def transitions(env: EnvBase, policy, n_steps: int) -> TensorDictBase:
@@ -150,11 +128,11 @@ def progress_postfix(entry: dict[str, Any]) -> dict[str, str]:
 
 
 def demonstration_plans(days: TensorDictBase, params: SystemParams, *, cache_dir: str | Path, n_workers: int = 1):
-    """The optimum's actions on ``days`` as plans ``[days, n, T, 3]`` (cached on disk by content hash).
+    """The optimum's actions on ``days`` as plans ``[days, n, T, A]`` (cached on disk by content hash).
 
     The same plan drives both modes: day-ahead applies it at once, hourly one step at a time.
     """
-    from local_flex.optim import DemonstrationStore
+    from local_flex.training.demonstrations import DemonstrationStore
 
     demos = DemonstrationStore(cache_dir).get(days, params, modes=("day_ahead",), n_workers=n_workers)
     return demos.get(("day_ahead", "steps", "agents", "action"))

@@ -1,7 +1,7 @@
 """Invariants of the environment for any valid parameters and any action sequence in the box."""
 
 import torch
-from helpers import random_scenario
+from helpers import env_columns, full_random_actions, get_or_zeros, random_scenario
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from torchrl.envs.utils import step_mdp
@@ -12,6 +12,16 @@ from local_flex.scenario.params import BuildingParams, EVParams, FlexParams, PVP
 F64 = torch.float64
 TOL = 1e-7
 N_HOMES = 3
+INFO = (
+    "consumption_kwh",
+    "heat_kwh",
+    "b_in_kwh",
+    "b_out_kwh",
+    "p_net_kwh",
+    "t_air_degc",
+    "heat_conflict",
+    "flex_served_kwh",
+)
 
 
 @st.composite
@@ -62,22 +72,21 @@ def test_invariants_hold_for_any_actions(params, seed, action_seed):
     cap, e0, floor = homes_p["e_capacity_kwh"], homes_p["e_initial_kwh"], homes_p["e_min_kwh"]
     homes = scenario["homes"]
     plugged, driving = homes["ev_plugged"], homes["ev_driving_kwh"]
-    g = torch.Generator().manual_seed(action_seed)
     T = params.n_steps
+    actions = full_random_actions(2, N_HOMES, T, action_seed, corner_share=0.0)
     last_plugged = torch.where(plugged, torch.arange(T), -1).amax(-1)  # [days, n]
     unheated_air = unheated_air_temperature(params, scenario)
     td = env.reset()
     served_flex = torch.zeros(2, N_HOMES, dtype=F64)
     consumption = torch.zeros(2, N_HOMES, dtype=F64)
+    zeros = torch.zeros(2, N_HOMES, dtype=F64)
     for t in range(T):
-        action = torch.rand(2, N_HOMES, 3, generator=g, dtype=F64)
-        action[..., 0] = 2 * action[..., 0] - 1
-        td["agents", "action"] = action
-        e_before = td["agents", "e_ev_kwh"].clone()
+        td["agents", "action"] = env_columns(env, actions[:, :, t])
+        e_before = get_or_zeros(td, ("agents", "e_ev_kwh"), zeros).clone()
         out = env.step(td)
         nxt = out["next"]
-        info = nxt["agents", "info"]
-        e_after = nxt["agents", "e_ev_kwh"]
+        info = {k: get_or_zeros(nxt, ("agents", "info", k), zeros) for k in INFO}
+        e_after = get_or_zeros(nxt, ("agents", "e_ev_kwh"), zeros)
         # Home and substation balances close.
         p = (
             info["consumption_kwh"]
@@ -107,7 +116,8 @@ def test_invariants_hold_for_any_actions(params, seed, action_seed):
         served_flex += info["flex_served_kwh"]
         consumption += info["consumption_kwh"]
         # Flexible demand is served by its deadline.
-        cum_due = env.tables.home_channel("flex_cum_due_kwh")[..., t]
-        assert (served_flex >= cum_due - TOL).all()
+        if env.model.has("flex"):
+            cum_due = env.tables.home_channel("flex_cum_due_kwh")[..., t]
+            assert (served_flex >= cum_due - TOL).all()
         td = step_mdp(out)
     torch.testing.assert_close(consumption, homes["demand_kwh"].sum(-1))

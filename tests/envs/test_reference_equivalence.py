@@ -2,14 +2,14 @@
 
 import pytest
 import torch
-from helpers import heterogeneous_params, random_scenario
+from helpers import env_columns, full_random_actions, get_or_zeros, heterogeneous_params, random_scenario
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_env_properties import system_params
 from torchrl.envs.utils import step_mdp
 
 from local_flex.envs.flex_env import FlexEnv
-from local_flex.evaluation.baselines import BaselinePolicy
+from local_flex.evaluation.policies import BaselinePolicy
 from local_flex.reference import day_from_scenario, simulate_day
 
 F64 = torch.float64
@@ -37,6 +37,12 @@ WINDOW_KEYS = {
     "flex_max_kwh": "flex_max_kwh",
 }
 STATE_KEYS = {"e_ev_kwh": "e_ev_kwh", "t_mass_degc": "t_mass_degc"}
+# keys a fleet without the device does not emit (the reference reports its own values there)
+OWNER = {
+    "t_mass_degc": "heating",
+    ("info", "t_air_degc"): "heating",
+    "e_ev_kwh": "ev",
+}
 SYSTEM_KEYS = {
     "grid_import_kwh": "grid_import_kwh",
     "grid_gbp": "grid_gbp",
@@ -51,58 +57,63 @@ def run_env(env, policy):
     """Hourly rollout, recording what the reference records: [days, n, T] per home, [days, T] per system."""
     td = env.reset()
     record = {k: [] for k in [*HOME_KEYS, *WINDOW_KEYS, *STATE_KEYS, *SYSTEM_KEYS, "reward", "action"]}
+    zeros = torch.zeros(env.batch_size[0], env.n_homes, dtype=env.float_dtype)
     for t in range(env.n_steps):
         td = policy(td, t)
         for k in WINDOW_KEYS:
-            record[k].append(td["agents", "window", k])
+            record[k].append(get_or_zeros(td, ("agents", "window", k), zeros))
         for k in STATE_KEYS:
-            record[k].append(td["agents", k])
+            record[k].append(get_or_zeros(td, ("agents", k), zeros))
         record["action"].append(td["agents", "action"])
         out = env.step(td)
         for k in HOME_KEYS:
-            record[k].append(out[("next", "agents") + k])
+            record[k].append(get_or_zeros(out, ("next", "agents") + k, zeros))
         for k in SYSTEM_KEYS:
             record[k].append(out["next", "info", k])
         record["reward"].append(out["next", "reward"].squeeze(-1))
         td = step_mdp(out)
-    final = {"e_ev_end_kwh": td["agents", "e_ev_kwh"], "t_mass_end_degc": td["agents", "t_mass_degc"]}
-    return {k: torch.stack(v, -1) if k != "action" else torch.stack(v, 2) for k, v in record.items()}, final
+    final = {
+        "e_ev_end_kwh": get_or_zeros(td, ("agents", "e_ev_kwh"), zeros),
+        "t_mass_end_degc": get_or_zeros(td, ("agents", "t_mass_degc"), zeros),
+    }
+    out = {k: torch.stack(v, -1) if k != "action" else torch.stack(v, 2) for k, v in record.items()}
+    out["devices"] = {d.name for d in env.model.devices}
+    return out, final
 
 
 def assert_matches(env_record, final, reference, day):
     ref = lambda key: torch.tensor(reference[key], dtype=F64)  # noqa: E731
     for k, rk in [*HOME_KEYS.items(), *WINDOW_KEYS.items(), *STATE_KEYS.items()]:
+        owner = OWNER.get(k)
+        if owner is not None and owner not in env_record["devices"]:
+            continue  # the fleet has no such device: the env has no key, the reference its own default
         got = env_record[k][day]
         expected = ref(rk).to(got.dtype)
         torch.testing.assert_close(got, expected, atol=ATOL, rtol=0, msg=lambda m, k=k: f"{k}: {m}")
     for k, rk in [*SYSTEM_KEYS.items(), ("reward", "reward")]:
         torch.testing.assert_close(env_record[k][day], ref(rk), atol=ATOL, rtol=0, msg=lambda m, k=k: f"{k}: {m}")
-    torch.testing.assert_close(final["e_ev_end_kwh"][day], ref("e_ev_end_kwh"), atol=ATOL, rtol=0)
-    torch.testing.assert_close(final["t_mass_end_degc"][day], ref("t_mass_end_degc"), atol=ATOL, rtol=0)
+    has = env_record["devices"]
+    if "ev" in has:
+        torch.testing.assert_close(final["e_ev_end_kwh"][day], ref("e_ev_end_kwh"), atol=ATOL, rtol=0)
+    if "heating" in has:
+        torch.testing.assert_close(final["t_mass_end_degc"][day], ref("t_mass_end_degc"), atol=ATOL, rtol=0)
     assert float(env_record["reward"][day].sum()) == pytest.approx(-reference["total_cost_gbp"], abs=ATOL)
-
-
-def random_actions(n_days, n, T, seed):
-    g = torch.Generator().manual_seed(seed)
-    a = torch.rand(n_days, n, T, 3, generator=g, dtype=F64)
-    a[..., 0] = 2 * a[..., 0] - 1
-    # Some actions at the corners, where windows are often tight.
-    corner = torch.rand(n_days, n, T, 3, generator=g, dtype=F64) < 0.2
-    return torch.where(corner, a.round(), a)
 
 
 def compare_random_actions(params, seed):
     n_days = 2
     scenario = random_scenario(params, n_days, seed)
-    actions = random_actions(n_days, params.n_homes, params.n_steps, seed + 1)
+    # Every device type's action (some at the corners, where windows are often tight); the env takes its columns.
+    actions = full_random_actions(n_days, params.n_homes, params.n_steps, seed + 1)
+    env = FlexEnv(scenario, params, dtype=F64)
 
     def policy(td, t):
-        td["agents", "action"] = actions[:, :, t]
+        td["agents", "action"] = env_columns(env, actions[:, :, t])
         return td
 
-    record, final = run_env(FlexEnv(scenario, params, dtype=F64), policy)
+    record, final = run_env(env, policy)
     for day in range(n_days):
-        plan = [[tuple(actions[day, i, t].tolist()) for i in range(params.n_homes)] for t in range(params.n_steps)]
+        plan = [[tuple(actions[day, i, t, :3].tolist()) for i in range(params.n_homes)] for t in range(params.n_steps)]
         reference = simulate_day(params, day_from_scenario(scenario, day), plan)
         assert_matches(record, final, reference, day)
 

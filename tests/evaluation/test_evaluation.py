@@ -3,9 +3,9 @@ import torch
 from helpers import heterogeneous_params, random_scenario
 from tensordict import TensorDict
 
-from local_flex.evaluation.baselines import BaselinePolicy, ConstantPolicy
 from local_flex.evaluation.evaluate import baseline_summaries, evaluate_policy
 from local_flex.evaluation.metrics import CostSummary, EvaluationReport, savings_per_home_month
+from local_flex.evaluation.policies import BaselinePolicy, ConstantPolicy
 from local_flex.evaluation.rollout import run_policy
 from local_flex.scenario.params import SystemParams
 

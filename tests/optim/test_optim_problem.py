@@ -5,8 +5,8 @@ import pytest
 import torch
 from helpers import heterogeneous_params, random_scenario
 
-from local_flex.evaluation.baselines import BaselinePolicy
 from local_flex.evaluation.metrics import CostSummary
+from local_flex.evaluation.policies import BaselinePolicy
 from local_flex.evaluation.rollout import COST_KEYS as ROLLOUT_COST_KEYS
 from local_flex.evaluation.rollout import run_policy
 from local_flex.optim.data import problem_structure
@@ -62,10 +62,11 @@ def test_problem_is_dpp_and_exactly_linear_in_size():
 def test_second_day_reuses_the_compiled_problem():
     params = heterogeneous_params(3)
     scenario = random_scenario(params, 2, seed=0)
-    from local_flex.optim.data import day_data, float64_tables, one_day
+    from local_flex.optim.data import day_data, one_day
+    from local_flex.system import compile_system
 
     structure = problem_structure(params)
-    data = day_data(float64_tables(scenario, params), params, structure)
+    data = day_data(compile_system(params).day_tables(scenario, dtype=F64), structure)
     problem = DayProblem(structure)
     problem.compile()
     cache = problem.problem._cache.param_prog
@@ -157,16 +158,20 @@ def test_negative_prices_stay_convex_and_relaxation_only_below_threshold(price, 
     assert threshold == pytest.approx(-0.218, abs=1e-3)
     days = solve_days(scenario, params)
     assert days["objective_gbp"].isfinite().all()
-    traj = days["trajectory", "homes"]
-    both = torch.minimum(traj["b_in_kwh"], traj["b_out_kwh"])
-    assert bool((both > 1e-4).any()) == simultaneous
     assert bool(days["simultaneous_kwh"][0] > 1e-4) == simultaneous
+    # The reported decisions are what the environment applies: the net change, never both at once; where the
+    # relaxation charges and discharges at once, its objective is a bound below the cost of that net change.
+    traj = days["trajectory", "homes"]
+    assert float(torch.minimum(traj["b_in_kwh"], traj["b_out_kwh"]).max()) == 0.0
+    gap = days["total_gbp"] - days["objective_gbp"]
+    assert bool((gap > 1e-6).any()) == simultaneous and bool((gap > -1e-6).all())
 
 
 def test_homes_without_devices_get_no_variables():
     params = heterogeneous_params(4)  # home 2: no EV, no heating, no flexible load
     structure = problem_structure(params)
-    assert 2 not in structure.ev_homes and 2 not in structure.heat_homes and 2 not in structure.flex_homes
+    assert [p.device.name for p in structure.parts] == ["ev", "heating", "flex"]
+    assert all(2 not in p.members for p in structure.parts)
     days = solve_days(random_scenario(params, 2, seed=3), params)
     traj = days["trajectory", "homes"]
     for key in ("b_in_kwh", "b_out_kwh", "heat_kwh", "flex_served_kwh"):

@@ -4,9 +4,9 @@ import pytest
 import torch
 from helpers import heterogeneous_params, random_scenario
 
-from local_flex.evaluation.baselines import BaselinePolicy
 from local_flex.evaluation.evaluate import evaluate_policy, optimum_summary
 from local_flex.evaluation.metrics import CostSummary
+from local_flex.evaluation.policies import BaselinePolicy
 from local_flex.optim import InfeasibleDayError, SolverFailure, solve_days
 from local_flex.scenario import ScenarioError, schema
 from local_flex.scenario.params import ComfortParams, SystemParams

@@ -38,40 +38,33 @@ def test_flex_schedule_deadlines_and_window():
     assert float(flex_load.flex_served(torch.tensor(0.5, dtype=F64), lo, hi)) == pytest.approx(0.2)
 
 
-def test_step_costs_hand_case_with_losses_and_negative_price():
+def test_substation_costs_hand_case_with_losses_and_negative_price():
+    from local_flex.scenario.params import GridParams
+    from local_flex.system import SubstationCoupling
+
     p = torch.tensor([[3.0, -1.0]], dtype=F64)
-    throughput = torch.tensor([[2.0, 1.0]], dtype=F64)
-    c = costs.step_costs(
-        p, throughput, torch.tensor([0.2], dtype=F64), torch.tensor([0.01], dtype=F64), 0.01, 0.015, 0.001
-    )
+    coupling = SubstationCoupling(GridParams(c_distribution_gbp_per_kwh=0.01, eps_grid_per_kwh=0.001))
+    system, homes = coupling.step(p, torch.tensor([[0.2, 0.01, 0.21]], dtype=F64))
     g = 2.0
-    assert float(c.grid_gbp) == pytest.approx(0.21 * (g + 0.001 * g * g))
-    assert float(c.bill_gbp) == pytest.approx(0.2 * (g + 0.001 * g * g))
-    assert float(c.emissions_gbp) == pytest.approx(0.01 * (g + 0.001 * g * g))
-    assert float(c.distribution_gbp) == pytest.approx(0.01)
-    assert float(c.storage_gbp) == pytest.approx(0.045)
-    assert c.home_distribution_gbp[0].tolist() == pytest.approx([0.0, 0.01])
-    negative = costs.step_costs(
-        p, throughput, torch.tensor([-0.3], dtype=F64), torch.tensor([0.01], dtype=F64), 0.01, 0.015, 0.001
-    )
-    assert float(negative.grid_gbp) == pytest.approx(-0.29 * g)  # no loss term at C_g < 0: stays convex
-    assert float(negative.bill_gbp + negative.emissions_gbp) == pytest.approx(float(negative.grid_gbp))
+    assert float(system["grid_gbp"]) == pytest.approx(0.21 * (g + 0.001 * g * g))
+    assert float(system["bill_gbp"]) == pytest.approx(0.2 * (g + 0.001 * g * g))
+    assert float(system["emissions_gbp"]) == pytest.approx(0.01 * (g + 0.001 * g * g))
+    assert float(system["distribution_gbp"]) == pytest.approx(0.01)
+    assert homes["distribution_gbp"][0].tolist() == pytest.approx([0.0, 0.01])
+    negative, _ = coupling.step(p, torch.tensor([[-0.3, 0.01, -0.29]], dtype=F64))
+    assert float(negative["grid_gbp"]) == pytest.approx(-0.29 * g)  # no loss term at C_g < 0: stays convex
+    assert float(negative["bill_gbp"] + negative["emissions_gbp"]) == pytest.approx(float(negative["grid_gbp"]))
+    throughput = torch.tensor([[2.0, 1.0]], dtype=F64)
+    assert costs.storage_wear(throughput, 0.015).sum().item() == pytest.approx(0.045)
 
 
 @settings(max_examples=100, deadline=None)
 @given(g=st.floats(-50, 50), c_grid=st.floats(-0.5, 0.5))
 def test_grid_cost_is_convex_in_import(g, c_grid):
     def cost(x):
-        return float(
-            costs.step_costs(
-                torch.tensor([[x]], dtype=F64),
-                torch.zeros(1, 1, dtype=F64),
-                torch.tensor([c_grid], dtype=F64),
-                torch.zeros(1, dtype=F64),
-                0.0,
-                0.0,
-                1e-3,
-            ).grid_gbp
+        bill, emissions = costs.grid_cost(
+            torch.tensor([x], dtype=F64), torch.tensor([c_grid], dtype=F64), torch.zeros(1, dtype=F64), 1e-3
         )
+        return float(bill + emissions)
 
     assert cost(g) <= 0.5 * (cost(g - 1.0) + cost(g + 1.0)) + 1e-12

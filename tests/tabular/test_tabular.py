@@ -5,8 +5,7 @@ from hydra import compose, initialize_config_dir
 from torchrl.envs.utils import step_mdp
 
 from local_flex.envs import FlexEnv, ObservationConfig
-from local_flex.physics import aggregate
-from local_flex.tabular import QTables, TabularPolicy, marginal_rewards
+from local_flex.tabular import QTables, TabularPolicy, aggregate, marginal_rewards
 from local_flex.tabular.learn import QLearningConfig
 from local_flex.tabular.policy import STATE_FEATURE, action_for_mu, mu_breakpoints, state_index
 
@@ -29,51 +28,46 @@ def env_at_step(steps=8, seed=0, log_info=True):
 
 def test_breakpoints_are_ordered_and_mu_ends_are_the_extremes():
     params, env, td = env_at_step()
-    homes = params.home_tensors(F64)
-    points, p = mu_breakpoints(td, homes["eta_charge"], homes["eta_discharge"])
+    points, p = mu_breakpoints(env.model, td)
     assert (p[..., 1:] >= p[..., :-1] - 1e-12).all()
     w = td["agents", "window"]
     lo = aggregate.decisions_from_mu(torch.zeros(3, 4, dtype=F64), points, p)
     hi = aggregate.decisions_from_mu(torch.ones(3, 4, dtype=F64), points, p)
-    torch.testing.assert_close(lo.ev_delta_kwh, w["ev_delta_min_kwh"])
-    torch.testing.assert_close(lo.heat_kwh, w["heat_min_kwh"])
-    torch.testing.assert_close(lo.flex_served_kwh, w["flex_min_kwh"])
-    torch.testing.assert_close(hi.ev_delta_kwh, w["ev_delta_max_kwh"])
-    torch.testing.assert_close(hi.heat_kwh, w["heat_max_kwh"])
-    torch.testing.assert_close(hi.flex_served_kwh, w["flex_max_kwh"])
+    torch.testing.assert_close(lo["ev_delta_kwh"], w["ev_delta_min_kwh"])
+    torch.testing.assert_close(lo["heat_kwh"], w["heat_min_kwh"])
+    torch.testing.assert_close(lo["flex_served_kwh"], w["flex_min_kwh"])
+    torch.testing.assert_close(hi["ev_delta_kwh"], w["ev_delta_max_kwh"])
+    torch.testing.assert_close(hi["heat_kwh"], w["heat_max_kwh"])
+    torch.testing.assert_close(hi["flex_served_kwh"], w["flex_max_kwh"])
 
 
 @pytest.mark.parametrize("mu", [0.0, 0.15, 0.4, 0.62, 0.9, 1.0])
 def test_every_mu_is_feasible_and_its_net_import_is_linear_in_mu(mu):
     params, env, td = env_at_step(seed=3)
-    homes = params.home_tensors(F64)
-    eta_c, eta_d = homes["eta_charge"], homes["eta_discharge"]
-    points, p = mu_breakpoints(td, eta_c, eta_d)
+    model = env.model
+    points, p = mu_breakpoints(model, td)
     w = td["agents", "window"]
     d = aggregate.decisions_from_mu(torch.full((3, 4), mu, dtype=F64), points, p)
-    assert (d.ev_delta_kwh >= w["ev_delta_min_kwh"] - 1e-9).all() and (
-        d.ev_delta_kwh <= w["ev_delta_max_kwh"] + 1e-9
+    assert (d["ev_delta_kwh"] >= w["ev_delta_min_kwh"] - 1e-9).all() and (
+        d["ev_delta_kwh"] <= w["ev_delta_max_kwh"] + 1e-9
     ).all()
-    assert (d.heat_kwh >= w["heat_min_kwh"] - 1e-9).all() and (d.heat_kwh <= w["heat_max_kwh"] + 1e-9).all()
-    assert (d.flex_served_kwh >= w["flex_min_kwh"] - 1e-9).all()
-    back = aggregate.mu_from_decisions(
-        d.ev_delta_kwh, d.heat_kwh, d.flex_served_kwh, w["base_import_kwh"], w["ev_plugged"], eta_c, eta_d, p
-    )
+    assert (d["heat_kwh"] >= w["heat_min_kwh"] - 1e-9).all() and (d["heat_kwh"] <= w["heat_max_kwh"] + 1e-9).all()
+    assert (d["flex_served_kwh"] >= w["flex_min_kwh"] - 1e-9).all()
+    windows = {k: w[k] for k in model.window_keys}
+    back = aggregate.mu_from_decisions(model, d, windows, model.constants_like(p), p)
     span = p[..., -1] - p[..., 0]
     torch.testing.assert_close(back[span > 1e-9], torch.full_like(back[span > 1e-9], mu), atol=1e-9, rtol=0)
     # Through the environment the action reproduces the decisions.
-    td["agents", "action"] = action_for_mu(td, torch.full((3, 4), mu, dtype=F64), eta_c, eta_d)
+    td["agents", "action"] = action_for_mu(model, td, torch.full((3, 4), mu, dtype=F64))
     info = env.step(td)["next", "agents", "info"]
-    torch.testing.assert_close(info["heat_kwh"], d.heat_kwh, atol=1e-9, rtol=0)
-    torch.testing.assert_close(info["ev_delta_kwh"], d.ev_delta_kwh, atol=1e-9, rtol=0)
+    torch.testing.assert_close(info["heat_kwh"], d["heat_kwh"], atol=1e-9, rtol=0)
+    torch.testing.assert_close(info["ev_delta_kwh"], d["ev_delta_kwh"], atol=1e-9, rtol=0)
 
 
 def test_marginal_rewards_equal_n_counterfactual_simulations():
     params, env, td = env_at_step(steps=10)
-    homes = params.home_tensors(F64)
-    eta_c, eta_d = homes["eta_charge"], homes["eta_discharge"]
-    td["agents", "action"] = action_for_mu(td, torch.full((3, 4), 0.3, dtype=F64), eta_c, eta_d)
-    default = action_for_mu(td, torch.ones(3, 4, dtype=F64), eta_c, eta_d)
+    td["agents", "action"] = action_for_mu(env.model, td, torch.full((3, 4), 0.3, dtype=F64))
+    default = action_for_mu(env.model, td, torch.ones(3, 4, dtype=F64))
     out = env.step(td.clone())
     fast = marginal_rewards(env, out, default)
     reward = out["next", "reward"].squeeze(-1)

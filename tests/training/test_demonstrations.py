@@ -9,10 +9,11 @@ from hypothesis import strategies as st
 
 from local_flex.envs.observations import ObservationConfig
 from local_flex.evaluation.rollout import run_policy
-from local_flex.optim.demonstrations import EMPTY_WINDOW_ACTION, OptimumPolicy, actions_for, replay, replay_errors
 from local_flex.optim.solve import solve_days
 from local_flex.scenario.generator import generate_scenario
 from local_flex.scenario.params import SystemParams
+from local_flex.system import compile_system
+from local_flex.training.demonstrations import EMPTY_WINDOW_ACTION, decision_policy, replay, replay_errors
 
 F64 = torch.float64
 DECISIONS = (
@@ -73,7 +74,7 @@ def test_actions_are_in_the_box_and_fixed_where_a_window_is_empty(solved):
     params, scenario, days = solved
     obs = ObservationConfig(local=("ev_delta_min", "ev_delta_max", "heat_min", "heat_max", "flex_queue", "flex_due"))
     replayed = replay(scenario, params, days, observation=obs, modes=("hourly",))
-    action = replayed["hourly", "steps", "agents", "action"]  # [D, T, n, 3]
+    action = replayed["hourly", "steps", "agents", "action"]  # [D, T, n, A]
     assert bool((action[..., 0] >= -1).all() and (action[..., 0] <= 1).all())
     assert bool((action[..., 1:] >= 0).all() and (action[..., 1:] <= 1).all())
     local = replayed["hourly", "steps", "agents", "observation", "local"]
@@ -81,17 +82,15 @@ def test_actions_are_in_the_box_and_fixed_where_a_window_is_empty(solved):
     empty_heat = local[..., 2] == local[..., 3]
     empty_flex = local[..., 4] == local[..., 5]
     assert bool(empty_bat.any() and empty_heat.any() and empty_flex.any())
-    assert bool((action[..., 0][empty_bat] == EMPTY_WINDOW_ACTION[0]).all())
-    assert bool((action[..., 1][empty_heat] == EMPTY_WINDOW_ACTION[1]).all())
-    assert bool((action[..., 2][empty_flex] == EMPTY_WINDOW_ACTION[2]).all())
+    assert bool((action[..., 0][empty_bat] == EMPTY_WINDOW_ACTION).all())
+    assert bool((action[..., 1][empty_heat] == EMPTY_WINDOW_ACTION).all())
+    assert bool((action[..., 2][empty_flex] == EMPTY_WINDOW_ACTION).all())
     # home 2 has no heating: its heating action is always 0
     assert float(action[:, :, 2, 1].abs().max()) == 0.0
 
 
-def test_actions_for_inverts_the_translation_including_forced_charges():
-    from tensordict import TensorDict
-
-    window = TensorDict(
+def test_inverse_maps_invert_the_translation_including_forced_charges():
+    window = dict(
         {
             "ev_delta_min_kwh": torch.tensor([-4.0, 1.0, -2.0, -3.0]),
             "ev_delta_max_kwh": torch.tensor([2.0, 3.0, -2.0, 0.0]),
@@ -99,11 +98,11 @@ def test_actions_for_inverts_the_translation_including_forced_charges():
             "heat_max_kwh": torch.tensor([2.0, 1.0, 0.0, 4.0]),
             "flex_min_kwh": torch.tensor([0.0, 0.5, 0.0, 0.1]),
             "flex_max_kwh": torch.tensor([1.0, 0.5, 0.0, 0.3]),
-        },
-        batch_size=[4],
+        }
     )
     target = torch.tensor([[-2.0, 1.0, 0.25], [1.0, 1.0, 0.5], [-2.0, 0.0, 0.0], [-1.5, 3.0, 0.2]])
-    action = actions_for(target, window)
+    model = compile_system(SystemParams(n_homes=4))
+    action = model.to_action(dict(zip(model.primary_keys, target.unbind(-1))), window)
     expected = torch.tensor([[-0.5, 0.5, 0.25], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [-0.5, 0.5, 0.5]])
     torch.testing.assert_close(action, expected)
 
@@ -152,5 +151,5 @@ def test_optimum_policy_through_run_policy():
     params = heterogeneous_params(4)
     scenario = random_scenario(params, 3, seed=5)
     days = solve_days(scenario, params)
-    out = run_policy(scenario, params, OptimumPolicy.from_solution(days), dtype=F64, trajectory=True)
+    out = run_policy(scenario, params, decision_policy(days, params), dtype=F64, trajectory=True)
     torch.testing.assert_close(out["total_gbp"], days["total_gbp"], rtol=1e-6, atol=1e-7)

@@ -8,13 +8,13 @@ import torch
 from helpers import heterogeneous_params, random_scenario
 
 import local_flex.io
-import local_flex.optim.demonstrations as demos_module
+import local_flex.training.demonstrations as demos_module
 from local_flex.envs.observations import ObservationConfig
-from local_flex.optim.demonstrations import DemonstrationStore
 from local_flex.optim.problem import SolverFailure
 from local_flex.optim.solve import InfeasibleDayError
 from local_flex.scenario import schema
 from local_flex.scenario.params import EVParams, GridParams
+from local_flex.training.demonstrations import DemonstrationStore
 
 
 @pytest.fixture(scope="module")

@@ -1,13 +1,13 @@
 """Demonstrations from the optimum: optimal decisions translated into the agents' actions, and their store.
 
 **Inverse translation.** The optimal day is replayed through :class:`~local_flex.envs.flex_env.FlexEnv` in hourly
-mode. At each step the policy :class:`OptimumPolicy` reads the feasible windows the environment reports for the
-current state (``("agents", "window", ...)``) and inverts the environment's action maps
-(:func:`~local_flex.physics.windows.to_signed_action` for the battery's change of stored energy,
-:func:`~local_flex.physics.windows.to_unit_action` for heating and flexible load served). Where a window is
-empty (EV away or without room on the chosen side, a home without heating, nothing queued) the action is **0**,
-a fixed value, never a random number. The day-ahead plan is the stack of the hourly actions ``[n, T, 3]``: the
-day-ahead step runs the same step physics from the same states, so it reproduces the same decisions.
+mode. At each step :class:`~local_flex.evaluation.policies.DecisionPolicy` reads the feasible windows the
+environment reports for the current state (``("agents", "window", ...)``) and inverts each device's action map
+(:meth:`~local_flex.system.devices.base.Device.to_action`: the two-sided map for a battery's change of stored
+energy, the one-sided map for heating and flexible load served). Where a window is empty (EV away or without
+room on the chosen side, a home without heating, nothing queued) the action is **0**, a fixed value, never a
+random number. The day-ahead plan is the stack of the hourly actions ``[n, T, A]``: the day-ahead step runs the
+same step physics from the same states, so it reproduces the same decisions.
 
 **Store.** :class:`DemonstrationStore` keeps the demonstrations of a scenario batch on disk under the sha256 of
 the scenario's tensors, the parameters, the options that change the result and the source of the modules that
@@ -28,74 +28,34 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import step_mdp
 
 from local_flex.envs.flex_env import FlexEnv
 from local_flex.envs.observations import ObservationConfig
+from local_flex.evaluation.policies import DecisionPolicy, PlanPolicy
 from local_flex.io import atomic_write_bytes
 from local_flex.optim.problem import DEFAULT_SOLVER
-from local_flex.optim.solve import COST_KEYS, params_fingerprint, solve_days
-from local_flex.physics.windows import to_signed_action, to_unit_action
+from local_flex.optim.solve import COST_KEYS, solve_days
 from local_flex.scenario.params import SystemParams
+from local_flex.system import compile_system, params_fingerprint
 
 logger = logging.getLogger(__name__)
 
 MODES = ("hourly", "day_ahead")
-EMPTY_WINDOW_ACTION = (0.0, 0.0, 0.0)
-"""Action recorded for (battery, heating, flexible load) where the device has no flexibility at a step."""
+EMPTY_WINDOW_ACTION = 0.0
+"""Action recorded for a device where it has no flexibility at a step (every device)."""
 REPLAY_TOLERANCE_KWH = 1e-4
 REPLAY_TOLERANCE_REL = 1e-4
 FORMAT_VERSION = 1
 # Modules whose source determines the demonstrations (part of the cache key).
-_CODE_MODULES = ("physics", "envs", "optim")
-_DECISIONS = ("ev_delta_kwh", "heat_kwh", "flex_served_kwh")
+_CODE_MODULES = ("physics", "system", "envs", "optim", "evaluation/policies.py", "training/demonstrations.py")
 
 
-class OptimumPolicy(TensorDictModuleBase):
-    """Hourly-mode policy that reproduces given decisions by inverting the environment's translation.
-
-    Args:
-        ev_delta_kwh: target change of stored energy ``[days, n, T]`` [kWh] (``b_in - b_out``; away: ``-driving``).
-        heat_kwh: target heating electricity ``[days, n, T]`` [kWh].
-        flex_served_kwh: target flexible load served ``[days, n, T]`` [kWh].
-
-    The slot's ``"day_index"`` selects the day (so the environment must hold the same days in the same order)
-    and ``"step"`` the step. Actions are 0 where a window is empty (:data:`EMPTY_WINDOW_ACTION`).
-    """
-
-    in_keys = ["step", "day_index", ("agents", "window")]
-    out_keys = [("agents", "action")]
-
-    def __init__(self, ev_delta_kwh: torch.Tensor, heat_kwh: torch.Tensor, flex_served_kwh: torch.Tensor):
-        super().__init__()
-        self.register_buffer("targets", torch.stack([ev_delta_kwh, heat_kwh, flex_served_kwh], -1))  # [D, n, T, 3]
-
-    @classmethod
-    def from_solution(cls, days: TensorDictBase) -> OptimumPolicy:
-        """From the output of :func:`~local_flex.optim.solve.solve_days`."""
-        homes = days.get(("trajectory", "homes"))
-        return cls(*(homes.get(k) for k in _DECISIONS))
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        window = tensordict.get(("agents", "window"))
-        lo = window.get("ev_delta_min_kwh")
-        dtype = lo.dtype
-        day = tensordict.get("day_index").reshape(-1)
-        step = tensordict.get("step").reshape(-1).clamp(max=self.targets.shape[2] - 1)
-        target = self.targets[day, :, step].to(dtype)  # [B, n, 3]
-        action = actions_for(target, window)
-        tensordict.set(("agents", "action"), action)
-        return tensordict
-
-
-def actions_for(target: torch.Tensor, window: TensorDictBase) -> torch.Tensor:
-    """Actions ``[..., 3]`` that the environment translates into ``target`` (``[..., 3]``: EV change, heating,
-    flexible load served [kWh]) given the step's windows; 0 where a window is empty."""
-    a_bat = to_signed_action(target[..., 0], window.get("ev_delta_min_kwh"), window.get("ev_delta_max_kwh"))
-    a_heat = to_unit_action(target[..., 1], window.get("heat_min_kwh"), window.get("heat_max_kwh"))
-    a_flex = to_unit_action(target[..., 2], window.get("flex_min_kwh"), window.get("flex_max_kwh"))
-    return torch.stack([a_bat, a_heat, a_flex], -1)
+def decision_policy(days: TensorDictBase, params: SystemParams) -> DecisionPolicy:
+    """The hourly policy that reproduces the decisions of :func:`~local_flex.optim.solve.solve_days`'s output."""
+    model = compile_system(params)
+    homes = days.get(("trajectory", "homes"))
+    return DecisionPolicy(model, {k: homes.get(k) for k in model.primary_keys})
 
 
 def _rollout_days(env: FlexEnv, policy, record: bool) -> tuple[TensorDict, list[TensorDict]]:
@@ -150,10 +110,10 @@ def replay(
     Returns:
         A TensorDict ``[days]`` with, for each mode in ``modes``:
 
-        - ``"hourly"``: ``("agents", "action")`` ``[days, T, n, 3]``, ``("agents", "observation", k)``
+        - ``"hourly"``: ``("agents", "action")`` ``[days, T, n, A]``, ``("agents", "observation", k)``
           ``[days, T, n, ...]``, ``"state"`` ``[days, T, S]`` (step-major, as the environment emits them), the
           env's ``reward`` ``[days, T, 1]`` and its decisions ``("decisions", k)`` ``[days, n, T]``;
-        - ``"day_ahead"``: ``("agents", "action")`` the plan ``[days, n, T, 3]`` (exactly the hourly actions),
+        - ``"day_ahead"``: ``("agents", "action")`` the plan ``[days, n, T, A]`` (exactly the hourly actions),
           ``("agents", "observation", k)`` ``[days, n, ...]``, ``"state"`` ``[days, S]``, ``reward`` ``[days, 1]``
           and the decisions ``[days, n, T]``;
         - each with the replayed day costs ``COST_KEYS`` ``[days]``.
@@ -162,7 +122,7 @@ def replay(
         if mode not in MODES:
             raise ValueError(f"mode {mode!r}: must be one of {MODES}")
     n_days = int(scenario.batch_size[0])
-    policy = OptimumPolicy.from_solution(days)
+    policy = decision_policy(days, params)
     env = FlexEnv(scenario, params, mode="hourly", observation=observation, dtype=dtype)
     infos, acted = _rollout_days(env, policy, record=True)
     hourly_acted = torch.stack(acted, 1)  # [D, T]
@@ -176,12 +136,12 @@ def replay(
         },
         batch_size=(n_days, env.n_steps),
     )
-    plan = hourly.get(("agents", "action")).transpose(1, 2).contiguous()  # [D, n, T, 3]
+    plan = hourly.get(("agents", "action")).transpose(1, 2).contiguous()  # [D, n, T, A]
     if "hourly" in modes:
         out["hourly"] = _with_totals(hourly, totals, n_days)
     if "day_ahead" in modes:
         env_da = FlexEnv(scenario, params, mode="day_ahead", observation=day_ahead_observation, dtype=dtype)
-        plan_policy = _PlanPolicy(plan)
+        plan_policy = PlanPolicy(plan, "day_ahead")
         infos_da, acted_da = _rollout_days(env_da, plan_policy, record=True)
         da = TensorDict(
             {
@@ -203,23 +163,6 @@ def _with_totals(td: TensorDict, totals: dict, n_days: int) -> TensorDict:
     return td_day
 
 
-class _PlanPolicy(TensorDictModuleBase):
-    """Day-ahead policy that plays a fixed plan ``[days, n, T, 3]`` per day index."""
-
-    in_keys = ["day_index"]
-    out_keys = [("agents", "action")]
-
-    def __init__(self, plan: torch.Tensor):
-        super().__init__()
-        self.register_buffer("plan", plan)
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        day = tensordict.get("day_index").reshape(-1)
-        local = tensordict.get(("agents", "observation", "local"))
-        tensordict.set(("agents", "action"), self.plan[day].to(local.dtype))
-        return tensordict
-
-
 def replay_errors(days: TensorDictBase, replayed: TensorDictBase) -> dict[str, torch.Tensor]:
     """Largest decision error [kWh] and relative cost error of a replay, per day and mode, ``[days]`` each."""
     optimum = days.get(("trajectory", "homes"))
@@ -228,7 +171,8 @@ def replay_errors(days: TensorDictBase, replayed: TensorDictBase) -> dict[str, t
         rep = replayed.get((mode, "decisions"))
         errors = [
             (rep.get(k).double() - optimum.get(k)).abs().amax((-1, -2))
-            for k in ("ev_delta_kwh", "heat_kwh", "flex_served_kwh", "b_in_kwh", "b_out_kwh", "p_net_kwh")
+            for k in rep.keys()
+            if k.endswith("_kwh") and k in optimum.keys()
         ]
         out[f"{mode}_decision_error_kwh"] = torch.stack(errors, 0).amax(0)
         total = days.get("total_gbp")
@@ -285,7 +229,8 @@ def _source_fingerprint() -> str:
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
     for sub in _CODE_MODULES:
-        for path in sorted((root / sub).glob("*.py")):
+        paths = [root / sub] if sub.endswith(".py") else sorted((root / sub).rglob("*.py"))
+        for path in paths:
             h.update(path.relative_to(root).as_posix().encode())
             h.update(path.read_bytes())
     return h.hexdigest()
@@ -345,7 +290,7 @@ class DemonstrationStore:
         >>> params = SystemParams(n_homes=2)
         >>> store = DemonstrationStore(tempfile.mkdtemp())
         >>> demos = store.get(generate_scenario(params, n_days=1, seed=0), params)
-        >>> demos["hourly", "steps", "agents", "action"].shape  # [days, T, n, 3]
+        >>> demos["hourly", "steps", "agents", "action"].shape  # [days, T, n, A]
         torch.Size([1, 24, 2, 3])
     """
 

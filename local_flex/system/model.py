@@ -1,0 +1,217 @@
+"""The compiled system: parameters validated and turned into tensors once, the device table and the coupling.
+
+:class:`SystemModel` is the one place where a step of the system is composed from the devices' pure functions:
+``windows`` (each device's feasible window from the state), ``decide`` (actions -> primary decisions), ``realise``
+(primary decisions -> every decision, the next state, the home balance and the wear) and ``costs`` (the coupling
+stage). The environment (both modes), the optimiser's accounting, the baselines, the demonstration replay and the
+tabular methods all run these functions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections import OrderedDict
+
+import torch
+from tensordict import TensorDict
+
+from local_flex.scenario.params import SystemParams
+from local_flex.system.couplings import StepCosts, SubstationCoupling
+from local_flex.system.devices import Device, active_devices
+from local_flex.system.tables import DayTables, build_day_tables
+
+Tensors = dict[str, torch.Tensor]
+HOUSEHOLD_CONSTANTS = ("p_peak_kwp", "flexible_share_pu")
+HOUSEHOLD_WINDOW_KEYS = ("base_import_kwh",)
+"""Window keys of every home: the import before any decision (fixed demand minus PV) [kWh]."""
+HOUSEHOLD_DECISION_KEYS = ("consumption_kwh", "p_net_kwh")
+"""Decisions of every home: household consumption served (fixed + deferrable) and the net import [kWh]."""
+
+
+class SystemModel:
+    """The system of ``params``: devices (only those some home has), couplings and per-home constants.
+
+    Args:
+        params: the validated parameters.
+
+    Examples:
+        >>> model = SystemModel(SystemParams(n_homes=2))
+        >>> model.action_names
+        ('battery', 'heating', 'flexible_load')
+    """
+
+    def __init__(self, params: SystemParams):
+        self.params = params
+        homes = params.home_tensors(torch.float64)
+        n = params.n_homes
+        homes["c_storage_gbp_per_kwh"] = torch.full((n,), float(params.grid.c_storage_gbp_per_kwh), dtype=torch.float64)
+        self.homes: TensorDict = homes
+        self.devices: tuple[Device, ...] = active_devices(homes)
+        self.coupling = SubstationCoupling(params.grid)
+        constants: dict[str, torch.Tensor] = {k: homes[k] for k in HOUSEHOLD_CONSTANTS}
+        for dev in self.devices:
+            for key, value in dev.constants(homes, params.dt_h).items():
+                if key in constants and not torch.equal(constants[key], value):
+                    raise AssertionError(f"device {dev.name!r} redefines the constant {key!r}")
+                constants[key] = value
+        self.constants = constants
+        self._cast: dict = {}
+
+    def constants_like(self, like: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The per-home constants in the dtype and on the device of ``like`` (cast once per dtype and device)."""
+        key = (like.dtype, like.device)
+        if key not in self._cast:
+            self._cast[key] = {
+                k: v.to(device=like.device, dtype=like.dtype if v.is_floating_point() else v.dtype)
+                for k, v in self.constants.items()
+            }
+        return self._cast[key]
+
+    # ------------------------------------------------------------------ the table's layout
+    @property
+    def n_homes(self) -> int:
+        return self.params.n_homes
+
+    @property
+    def n_steps(self) -> int:
+        return self.params.n_steps
+
+    @property
+    def action_names(self) -> tuple[str, ...]:
+        return tuple(d.action.name for d in self.devices)
+
+    @property
+    def action_low(self) -> tuple[float, ...]:
+        return tuple(d.action.low for d in self.devices)
+
+    @property
+    def action_high(self) -> tuple[float, ...]:
+        return tuple(d.action.high for d in self.devices)
+
+    @property
+    def n_actions(self) -> int:
+        return len(self.devices)
+
+    @property
+    def state_keys(self) -> tuple[str, ...]:
+        return tuple(k for d in self.devices for k in d.state_keys)
+
+    @property
+    def window_keys(self) -> tuple[str, ...]:
+        return tuple(k for d in self.devices for k in d.window_keys) + HOUSEHOLD_WINDOW_KEYS
+
+    @property
+    def decision_keys(self) -> tuple[str, ...]:
+        return tuple(k for d in self.devices for k in d.decision_keys) + HOUSEHOLD_DECISION_KEYS
+
+    @property
+    def primary_keys(self) -> tuple[str, ...]:
+        return tuple(d.primary for d in self.devices)
+
+    @property
+    def bool_keys(self) -> frozenset[str]:
+        return frozenset(k for d in self.devices for k in d.bool_keys)
+
+    def has(self, name: str) -> bool:
+        """Whether the device ``name`` is in the table (some home has it)."""
+        return any(d.name == name for d in self.devices)
+
+    # ------------------------------------------------------------------ tables
+    def day_tables(
+        self, scenario: TensorDict, dtype: torch.dtype = torch.float32, device: torch.device | str = "cpu"
+    ) -> DayTables:
+        """The day tables of ``scenario`` (validated first) for this system."""
+        from local_flex.scenario.validation import validate_scenario
+
+        validate_scenario(scenario, self.params)
+        return build_day_tables(scenario, self, dtype=dtype, device=device)
+
+    # ------------------------------------------------------------------ one step
+    def initial_state(self, c: Tensors, batch: int) -> Tensors:
+        """Start of the day of every device (EV at E0, building mass at its initial temperature, ...)."""
+        state: Tensors = {}
+        for dev in self.devices:
+            state.update(dev.initial_state(c, batch))
+        return state
+
+    def windows(self, state: Tensors, step: Tensors, c: Tensors) -> Tensors:
+        """Feasible windows of every device for the current state (and the home's import before decisions)."""
+        out: Tensors = {}
+        for dev in self.devices:
+            out.update(dev.window(state, step, c))
+        out["base_import_kwh"] = step["fixed_kwh"] - step["pv_kwh"]
+        return out
+
+    def decide(self, action: torch.Tensor, windows: Tensors) -> Tensors:
+        """Primary decisions of ``action`` ``[B, n, A]`` (one column per device, table order)."""
+        return {d.primary: d.decide(a, windows) for d, a in zip(self.devices, action.unbind(-1))}
+
+    def to_action(self, primaries: Tensors, windows: Tensors) -> torch.Tensor:
+        """The action ``[B, n, A]`` that :meth:`decide` turns into ``primaries`` (inverse maps)."""
+        return torch.stack([d.to_action(primaries[d.primary], windows) for d in self.devices], -1)
+
+    def realise(
+        self, primaries: Tensors, windows: Tensors, state: Tensors, step: Tensors, c: Tensors
+    ) -> tuple[Tensors, Tensors, torch.Tensor]:
+        """Every decision, the next state and the home's wear ``[B, n]`` for the primary decisions.
+
+        Home balance: ``p = fixed + household loads + loads + storage flows - PV``, each group summed in table
+        order (``x - y`` is ``x + (-y)`` exactly, so the order is the model's formula).
+        """
+        realised = {d.name: d.realise(primaries[d.primary], windows, state, step, c) for d in self.devices}
+        next_state: Tensors = {}
+        decisions: Tensors = {}
+        consumption = step["fixed_kwh"]
+        for d in self.devices:
+            r = realised[d.name]
+            next_state.update(r.state)
+            decisions.update(r.decisions)
+            if d.kind == "household_load":
+                for term in r.balance:
+                    consumption = consumption + term
+        p_net = consumption
+        for kind in ("load", "storage"):
+            for d in self.devices:
+                if d.kind == kind:
+                    for term in realised[d.name].balance:
+                        p_net = p_net + term
+        p_net = p_net - step["pv_kwh"]
+        wear = [r.wear_gbp for r in realised.values() if r.wear_gbp is not None]
+        home_wear = sum(wear[1:], wear[0]) if wear else torch.zeros_like(p_net)
+        decisions["consumption_kwh"] = consumption
+        decisions["p_net_kwh"] = p_net
+        return next_state, decisions, home_wear
+
+    def costs(self, decisions: Tensors, home_wear: torch.Tensor, system_row: torch.Tensor) -> StepCosts:
+        """Cost terms of the step: the coupling stage on the net imports, plus the devices' wear."""
+        system, homes = self.coupling.step(decisions["p_net_kwh"], system_row)
+        system["storage_gbp"] = home_wear.sum(-1)
+        homes["storage_gbp"] = home_wear
+        return StepCosts(system, homes)
+
+
+# ---------------------------------------------------------------------- compile once
+_MODELS: OrderedDict[str, SystemModel] = OrderedDict()
+_MAX_MODELS = 8
+
+
+def params_fingerprint(params: SystemParams) -> str:
+    """A canonical JSON text of every parameter value (floats in full precision)."""
+    return json.dumps(dataclasses.asdict(params), sort_keys=True, default=list)
+
+
+def compile_system(params: SystemParams) -> SystemModel:
+    """The :class:`SystemModel` of ``params``, built once per parameter set (the last few are kept)."""
+    if isinstance(params, SystemModel):
+        return params
+    key = params_fingerprint(params)
+    model = _MODELS.get(key)
+    if model is None:
+        model = SystemModel(params)
+        _MODELS[key] = model
+        while len(_MODELS) > _MAX_MODELS:
+            _MODELS.popitem(last=False)
+    else:
+        _MODELS.move_to_end(key)
+    return model

@@ -1,0 +1,156 @@
+"""Everything about a day that does not depend on the agents' actions, computed once per scenario.
+
+The household's split of demand into its fixed and flexible parts, and each device's per-day channels (the EV's
+backward recursion, the heating's free thermal response, effective comfort bounds and mass-temperature ceiling,
+the flexible queue's schedule, the home battery's energy bounds), are computed for every day of the scenario pool
+in float64 when the tables are built. The environment reads one time slice per step; the optimiser reads the same
+arrays whole.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import torch
+from tensordict import TensorDict
+
+from local_flex.physics import costs, flex_load
+from local_flex.scenario import schema
+
+if TYPE_CHECKING:  # pragma: no cover
+    from local_flex.system.model import SystemModel
+
+HOUSEHOLD_CHANNELS = ("fixed_kwh", "pv_kwh")
+"""Channels of every home: the fixed part of demand (served at once) and PV generation [kWh per step]."""
+
+
+@dataclass(frozen=True)
+class DayTables:
+    """Precomputed day data of a scenario pool (module docstring), on one device and float dtype."""
+
+    model: SystemModel
+    """The compiled system the tables were built for."""
+    home: torch.Tensor
+    """``[days, T, len(channels), n]``."""
+    channels: tuple[str, ...]
+    """Names of the home table's channels."""
+    system: torch.Tensor
+    """``[days, T, 3]``: price, carbon cost and grid cost coefficient [GBP/kWh]."""
+    constants: dict[str, torch.Tensor]
+    """Per-home constants of the devices' step physics ``[n]`` (floats in the tables' dtype)."""
+    scenario: TensorDict
+    """The scenario itself (``[days]``), in the tables' dtype and device, for observations."""
+
+    @property
+    def n_days(self) -> int:
+        return self.home.shape[0]
+
+    @property
+    def n_steps(self) -> int:
+        return self.home.shape[1]
+
+    @property
+    def n_homes(self) -> int:
+        return self.home.shape[-1]
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.home.dtype
+
+    @property
+    def device(self) -> torch.device:
+        return self.home.device
+
+    def home_rows(self, day: torch.Tensor, step: torch.Tensor) -> torch.Tensor:
+        """The home table at ``(day[b], step[b])`` for every slot ``b``, ``[B, K, n]`` (contiguous).
+
+        ``index_select`` over rows of ``[days * T, K, n]`` copies whole contiguous rows, much faster than
+        two-dimensional advanced indexing.
+        """
+        return self.home.flatten(0, 1).index_select(0, day * self.n_steps + step)
+
+    def step_row(self, day: torch.Tensor, step: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Every channel at ``(day[b], step[b])`` by name, each ``[B, n]``."""
+        return dict(zip(self.channels, self.home_rows(day, step).unbind(1)))
+
+    def system_rows(self, day: torch.Tensor, step: torch.Tensor) -> torch.Tensor:
+        """The system table at ``(day[b], step[b])``, ``[B, 3]``."""
+        return self.system.flatten(0, 1).index_select(0, day * self.n_steps + step)
+
+    def home_channel(self, name: str) -> torch.Tensor:
+        """One channel for all days as ``[days, n, T]``."""
+        if name not in self.channels:
+            raise KeyError(f"no day channel {name!r}; the tables have {list(self.channels)}")
+        return self.home[:, :, self.channels.index(name)].transpose(-1, -2)
+
+    def select_days(self, index: torch.Tensor | slice) -> DayTables:
+        """The tables of a subset of the days (same model, dtype and device)."""
+        return DayTables(
+            self.model, self.home[index], self.channels, self.system[index], self.constants, self.scenario[index]
+        )
+
+
+def build_day_tables(
+    scenario: TensorDict,
+    model: SystemModel,
+    dtype: torch.dtype = torch.float32,
+    device: torch.device | str = "cpu",
+) -> DayTables:
+    """Precompute the day tables of every day of ``scenario`` (``[days]``) in float64, then cast to ``dtype``.
+
+    The scenario is assumed valid for ``model.params`` (:func:`local_flex.scenario.validate_scenario`).
+    """
+    params = model.params
+    sc = scenario.to("cpu")
+    homes = sc[schema.HOMES]
+    f64 = torch.float64
+    demand = homes[schema.DEMAND].to(f64)  # [D, n, T]
+    n_days, n_homes, n_steps = demand.shape
+    if n_homes != params.n_homes or n_steps != params.n_steps:
+        raise ValueError(
+            f"scenario has {n_homes} homes x {n_steps} steps but params expect "
+            f"{params.n_homes} homes x {params.n_steps} steps (dt_h = {params.dt_h:g})"
+        )
+
+    def per_home(key: str) -> torch.Tensor:
+        return model.homes[key].expand(n_days, n_homes).contiguous()  # stride-0 inputs slow the recursion ~10x
+
+    fixed, cum_arrived, cum_due = flex_load.demand_schedule(
+        demand, per_home("flexible_share_pu"), params.flex_window_steps
+    )
+    context = {
+        "scenario": sc,
+        "homes": model.homes,
+        "per_home": per_home,
+        "shape": (n_days, n_homes, n_steps),
+        "household": {"cum_arrived_kwh": cum_arrived, "cum_due_kwh": cum_due},
+    }
+    channels = {"fixed_kwh": fixed, "pv_kwh": homes[schema.PV].to(f64)}
+    for dev in model.devices:
+        own = dev.day_table(context)
+        if set(own) != set(dev.channels):
+            raise AssertionError(f"device {dev.name!r} built channels {sorted(own)}, declared {dev.channels}")
+        channels.update(own)
+    names = tuple(channels)
+    home = torch.stack([channels[k] for k in names], dim=1).permute(0, 3, 1, 2)  # [D, T, K, n]
+    price = sc[schema.PRICE].to(f64)
+    carbon_cost = costs.carbon_cost_per_kwh(sc[schema.CARBON].to(f64), params.grid.scc_gbp_per_tco2)
+    system = torch.stack([price, carbon_cost, price + carbon_cost], dim=-1)  # [D, T, 3]
+    # A finite stand-in for +inf keeps float32 arithmetic clean (the bound is never reached).
+    home = torch.nan_to_num(home, posinf=1e6)
+
+    def cast(x: torch.Tensor) -> torch.Tensor:
+        return x.to(device=device, dtype=dtype if x.is_floating_point() else x.dtype).contiguous()
+
+    floats = {k: v.to(dtype) for k, v in sc.items(include_nested=True, leaves_only=True) if v.is_floating_point()}
+    scenario_cast = sc.clone()
+    scenario_cast.update(floats)
+    return DayTables(
+        model=model,
+        home=cast(home),
+        channels=names,
+        system=cast(system),
+        constants={k: cast(v) for k, v in model.constants.items()},
+        scenario=scenario_cast.to(device),
+    )
