@@ -1,4 +1,6 @@
-"""Imports flow one way: physics -> scenario -> envs -> {modules, objectives, optim} -> evaluation -> trainers."""
+"""Imports flow one way: physics -> scenario -> system -> {envs, optim} -> {modules, objectives} -> evaluation ->
+{training, tabular} -> trainers. The model core (system) is shared by the env and the optimiser; the optimiser never
+imports the env, and the env composes no physics itself (it calls the system)."""
 
 import ast
 from pathlib import Path
@@ -8,14 +10,17 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "local_flex"
 
 # package -> local_flex subpackages it must not import
+_ABOVE_SYSTEM = {"envs", "evaluation", "modules", "objectives", "optim", "reference", "tabular", "training"}
 FORBIDDEN = {
-    "physics": {"scenario", "envs", "evaluation", "modules", "objectives", "optim", "reference", "tabular"},
-    "scenario": {"envs", "evaluation", "modules", "objectives", "optim", "reference", "tabular"},
-    "envs": {"evaluation", "modules", "objectives", "optim", "reference", "tabular"},
-    "reference": {"physics", "envs", "evaluation", "modules", "objectives", "optim", "tabular"},
-    "modules": {"evaluation", "objectives", "optim", "tabular"},
-    "objectives": {"evaluation", "modules", "optim", "tabular"},
-    "optim": {"evaluation", "modules", "objectives", "tabular"},
+    "physics": {"scenario", "system"} | _ABOVE_SYSTEM,
+    "scenario": {"system"} | _ABOVE_SYSTEM,
+    "system": _ABOVE_SYSTEM,
+    "envs": {"physics", "evaluation", "modules", "objectives", "optim", "reference", "tabular", "training"},
+    "reference": {"physics", "system", "envs", "evaluation", "modules", "objectives", "optim", "tabular", "training"},
+    "modules": {"evaluation", "objectives", "optim", "tabular", "training", "system", "physics"},
+    "objectives": {"evaluation", "modules", "optim", "tabular", "training", "system", "physics"},
+    "optim": {"envs", "evaluation", "modules", "objectives", "tabular", "training"},
+    "evaluation": {"training", "tabular", "modules", "objectives"},
 }
 THIRD_PARTY_FORBIDDEN = {"physics": {"torchrl", "hydra", "omegaconf", "tensordict"}}
 

@@ -32,7 +32,7 @@ from tqdm.auto import tqdm
 
 from local_flex.optim.data import ProblemStructure, day_data, one_day, problem_structure
 from local_flex.optim.problem import DEFAULT_SOLVER, DayProblem, DaySolution, SolverFailure, worker_init, worker_solve
-from local_flex.physics import ev, thermal
+from local_flex.physics import ev
 from local_flex.scenario import schema
 from local_flex.scenario.params import SystemParams
 from local_flex.scenario.validation import ScenarioError, validate_scenario
@@ -43,8 +43,8 @@ logger = logging.getLogger(__name__)
 COST_KEYS = ("total_gbp", "grid_gbp", "bill_gbp", "emissions_gbp", "distribution_gbp", "storage_gbp")
 """Per-day cost keys, the same as :data:`local_flex.evaluation.rollout.COST_KEYS` (tested)."""
 SYSTEM_INFO_KEYS = ("grid_import_kwh", "grid_gbp", "bill_gbp", "emissions_gbp", "distribution_gbp", "storage_gbp")
-FAMILIES = ("EV battery", "comfort")
-"""Constraint families an infeasible day is attributed to (flexible load is always feasible)."""
+FAMILIES = ("EV battery",)
+"""Constraint families an infeasible day is attributed to (comfort and flexible load are always feasible)."""
 PROGRESS_MIN_DAYS = 20
 """With ``progress=None`` a progress bar is shown for batches of at least this many days."""
 
@@ -55,8 +55,8 @@ class InfeasibleDayError(ScenarioError):
     Attributes:
         day: index of the day in the scenario.
         home: index of the home.
-        family: ``"EV battery"`` or ``"comfort"`` (:data:`FAMILIES`).
-        step: the step where the comfort conflict shows (``None`` for EV days).
+        family: ``"EV battery"`` (:data:`FAMILIES`).
+        step: the step where the problem shows, where known.
     """
 
     def __init__(self, message: str, *, day: int, home: int, family: str, step: int | None = None):
@@ -69,11 +69,6 @@ class InfeasibleDayError(ScenarioError):
 
 def _rebuild_infeasible(message, day, home, family, step):
     return InfeasibleDayError(message, day=day, home=home, family=family, step=step)
-
-
-def _clock(step: int, dt_h: float) -> str:
-    minutes = int(round(step * dt_h * 60))
-    return f"{minutes // 60:02d}:{minutes % 60:02d}"
 
 
 # ---------------------------------------------------------------------- feasibility checks
@@ -124,104 +119,19 @@ def _validate(scenario: TensorDictBase, params: SystemParams) -> None:
         ) from err
 
 
-def comfort_check(tables: DayTables, params: SystemParams) -> tuple[list[tuple[int, int, int, str]], torch.Tensor]:
-    """Heating conflicts of the least-heating schedule, per (day, home).
+def check_days(scenario: TensorDictBase, params: SystemParams) -> DayTables:
+    """Validate ``scenario`` and build its float64 day tables.
 
-    The least heating (``h = h_min`` at every step, the comfort-matched baseline's heating) is the coolest
-    schedule that keeps ``T_air >= T_LB``, provided ``k_mass - gain_mass k_air / gain_air >= 0`` (a warmer
-    mass with the air held at ``T_LB`` stays warmer next step; true for every physical building tried; docs).
-    Then a day has a feasible heating schedule iff this one has no conflict: with a conflict at step ``t``
-    the least heating already takes the mass above the ceiling from which ``T_UB`` can be kept later, and
-    any other schedule is at least as warm.
-
-    Args:
-        tables: float64 day tables.
-        params: the system's parameters.
-
-    Returns:
-        ``(conflicts, provable)``: the first conflict of each conflicting (day, home) as ``(day, home, step,
-        description)`` in row-major order, and ``provable`` ``[n]`` (bool): whether the argument above holds for
-        the home (where it does not, a conflict is only a suspicion and the solver decides).
-    """
-    n_days, n_steps, n = tables.n_days, tables.n_steps, tables.n_homes
-    if not tables.model.has("heating"):
-        return [], torch.ones(n, dtype=torch.bool)
-    c = tables.constants
-    provable = (c["k_mass"] - c["gain_mass_per_kwh"] * c["k_air"] / c["gain_air_per_kwh"]) >= 0
-    t_mass = c["t_mass_initial_degc"].expand(n_days, n).clone()
-    first = torch.full((n_days, n), -1, dtype=torch.int64)
-    info: dict[tuple[int, int], str] = {}
-    idx = {name: tables.channels.index(name) for name in tables.channels}
-    for t in range(n_steps):
-        rows = tables.home[:, t]  # [D, K, n]
-
-        def ch(name: str) -> torch.Tensor:
-            return rows[:, idx[name]]  # noqa: B023 - used within the iteration
-
-        h_min, _, t_mass_free, t_air_free, conflict = thermal.heating_window(
-            t_mass,
-            ch("free_mass_degc"),
-            ch("free_air_degc"),
-            ch("t_lower_degc"),
-            ch("t_upper_degc"),
-            ch("t_mass_ceiling_next_degc"),
-            c["k_mass"],
-            c["k_air"],
-            c["gain_mass_per_kwh"],
-            c["gain_air_per_kwh"],
-            c["has_heating"],
-        )
-        new = conflict & (first < 0)
-        if new.any():
-            for d, i in new.nonzero().tolist():
-                first[d, i] = t
-                h_upper = min(
-                    float((ch("t_upper_degc")[d, i] - t_air_free[d, i]) / c["gain_air_per_kwh"][i]),
-                    float((ch("t_mass_ceiling_next_degc")[d, i] - t_mass_free[d, i]) / c["gain_mass_per_kwh"][i]),
-                )
-                info[(d, i)] = (
-                    f"at step {t} ({_clock(t, params.dt_h)}) the least heating that keeps the air at or above "
-                    f"T_LB = {float(ch('t_lower_degc')[d, i]):.2f} degC ({float(h_min[d, i]):.4g} kWh) exceeds "
-                    f"the most that keeps it at or below T_UB = {float(ch('t_upper_degc')[d, i]):.2f} degC now "
-                    f"and at every later step ({max(h_upper, 0.0):.4g} kWh)"
-                )
-        t_mass = t_mass_free + c["gain_mass_per_kwh"] * h_min
-    conflicts = [(d, i, int(first[d, i]), info[(d, i)]) for d, i in (first >= 0).nonzero().tolist()]
-    return conflicts, provable
-
-
-def check_days(scenario: TensorDictBase, params: SystemParams) -> tuple[DayTables, dict[int, tuple[int, int, str]]]:
-    """Validate ``scenario``, build its float64 day tables and check that every day has a feasible schedule.
-
-    Returns:
-        The float64 day tables and the unproven comfort suspicions ``{day: (home, step, description)}``
-        (see :func:`comfort_check`; empty for physical buildings).
+    Every valid day has a feasible schedule: EV days are checked by the validation (an infeasible one raises
+    :class:`InfeasibleDayError` naming the day, home and reason), and the comfort rule (docs/model.md) raises the
+    upper bound to what the building must reach, so comfort is never infeasible.
 
     Raises:
-        InfeasibleDayError: an EV day that no charging schedule serves, or comfort bounds that no heating
-            schedule meets; the message names the day, the home, the family and (comfort) the step.
+        InfeasibleDayError: an EV day that no charging schedule serves.
         ScenarioError: any other problem with the scenario.
     """
     _validate(scenario, params)
-    tables = build_day_tables(scenario, compile_system(params), dtype=torch.float64, device="cpu")
-    conflicts, provable = comfort_check(tables, params)
-    suspects: dict[int, tuple[int, int, str]] = {}
-    proven = [x for x in conflicts if bool(provable[x[1]])]
-    if proven:
-        d, i, t, text = proven[0]
-        more = f" ({len(proven) - 1} more (day, home) pairs conflict)" if len(proven) > 1 else ""
-        raise InfeasibleDayError(
-            f"day {d}, home {i}: infeasible, constraint family: comfort - {text}; heating only ever raises "
-            f"temperatures, so no heating schedule meets both bounds (the environment counts a heating "
-            f"conflict here){more}",
-            day=d,
-            home=i,
-            family="comfort",
-            step=t,
-        )
-    for d, i, t, text in conflicts:
-        suspects.setdefault(d, (i, t, text))
-    return tables, suspects
+    return build_day_tables(scenario, compile_system(params), dtype=torch.float64, device="cpu")
 
 
 # ---------------------------------------------------------------------- problem cache and solving
@@ -359,7 +269,7 @@ def solve_days(
     """
     start = time.perf_counter()
     n_days = int(scenario.batch_size[0])
-    tables, suspects = check_days(scenario, params)
+    tables = check_days(scenario, params)
     structure = problem_structure(params)
     data = day_data(tables, structure)
     workers = _worker_count(n_workers, n_days)
@@ -378,20 +288,11 @@ def solve_days(
             mp_context=mp_context,
         )
     except SolverFailure as err:
-        if err.day in suspects and err.status in ("infeasible", "infeasible_inaccurate"):
-            i, t, text = suspects[err.day]
-            raise InfeasibleDayError(
-                f"day {err.day}, home {i}: infeasible, constraint family: comfort - {text} (solver status "
-                f"{err.status})",
-                day=err.day,
-                home=i,
-                family="comfort",
-                step=t,
-            ) from err
         hint = ""
         if err.status in ("infeasible", "infeasible_inaccurate", "unbounded", "unbounded_inaccurate"):
             hint = (
-                " although every EV and comfort constraint was checked satisfiable: numerical trouble; "
+                " although every day is feasible (EV days checked, comfort feasible by the comfort rule): "
+                "numerical trouble; "
                 "try solver_opts (e.g. tighter tolerances) or another solver"
             )
         raise SolverFailure(f"day {err.day}: {err}{hint}", err.status, err.day) from err

@@ -11,6 +11,9 @@ import torch
 
 # Order of the coefficients in the kappa vectors.
 CONST, T_MASS, T_OUT, SOLAR, P_EL = range(5)
+CONFLICT_TOL_KWH = 1e-5
+"""A heating conflict is counted where the least heating exceeds the most by more than this [kWh]: where the
+comfort rule's raised upper bound binds, the two meet exactly and rounding alone can cross them."""
 
 
 def building_conductances(
@@ -127,50 +130,115 @@ def exogenous_terms(kappa: torch.Tensor, t_out_degc: torch.Tensor, solar_gain_w:
     return k[..., CONST] + k[..., T_OUT] * t_out_degc + k[..., SOLAR] * solar_gain_w
 
 
-def unheated_air_temperature(
+def least_heating(
+    t_mass_degc: torch.Tensor,
+    free_mass_degc: torch.Tensor,
+    free_air_degc: torch.Tensor,
+    t_lower_degc: torch.Tensor,
+    k_mass: torch.Tensor,
+    k_air: torch.Tensor,
+    gain_mass_per_kwh: torch.Tensor,
+    gain_air_per_kwh: torch.Tensor,
+    has_heating: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """One step with the least heating that keeps ``T_air >= T_LB`` (none for a home without heating).
+
+    Returns:
+        ``(heat_kwh, t_air_degc, t_mass_next_degc)``, each shaped like ``t_mass_degc``.
+    """
+    t_air_free = k_air * t_mass_degc + free_air_degc
+    heat = torch.where(has_heating, ((t_lower_degc - t_air_free) / gain_air_per_kwh).clamp(min=0.0), 0.0)
+    t_mass_next = k_mass * t_mass_degc + free_mass_degc + gain_mass_per_kwh * heat
+    return heat, t_air_free + gain_air_per_kwh * heat, t_mass_next
+
+
+def least_heating_air_temperature(
     t_mass_initial_degc: torch.Tensor,
     free_mass_degc: torch.Tensor,
     free_air_degc: torch.Tensor,
-    kappa_mass: torch.Tensor,
-    kappa_air: torch.Tensor,
+    t_lower_degc: torch.Tensor,
+    k_mass: torch.Tensor,
+    k_air: torch.Tensor,
+    gain_mass_per_kwh: torch.Tensor,
+    gain_air_per_kwh: torch.Tensor,
+    has_heating: torch.Tensor,
 ) -> torch.Tensor:
-    """Air temperature of the building left unheated all day, ``[*B, T]``: the coolest any policy can be.
+    """Air temperature of the day with the least heating that meets the lower bound, ``[*B, T]``.
 
-    Heating only ever raises temperatures, so where this is above the comfort upper bound no policy can
-    meet the bound; the effective upper bound is then this temperature (docs/model.md, "Space heating").
+    Heating only ever raises temperatures, and with ``k_mass >= gain_mass k_air / gain_air`` (checked for every
+    building by :class:`~local_flex.scenario.params.SystemParams`) a warmer start stays warmer under the least
+    heating. So this is the coolest day any schedule that keeps ``T_air >= T_LB`` can have: the comfort rule
+    raises the upper bound to it (docs/model.md "Comfort rule"), which makes every day feasible.
+
+    Args:
+        t_mass_initial_degc: mass temperature at the start of the day, ``[*B]``.
+        free_mass_degc, free_air_degc: free terms of the mass and air temperatures, ``[*B, T]``.
+        t_lower_degc: comfort lower bound, ``[*B, T]``.
+        k_mass, k_air: ``kappa[T_m]`` of the mass and the air, ``[*B]``.
+        gain_mass_per_kwh, gain_air_per_kwh: temperature rise per kWh of heating electricity, ``[*B]``.
+        has_heating: the home has heating, ``[*B]`` (without, the air temperature is the unheated one).
     """
-    k_mass = kappa_mass[..., T_MASS]
-    k_air = kappa_air[..., T_MASS]
     t_mass = t_mass_initial_degc
     out = []
     for t in range(free_air_degc.shape[-1]):
-        out.append(k_air * t_mass + free_air_degc[..., t])
-        t_mass = k_mass * t_mass + free_mass_degc[..., t]
+        _, t_air, t_mass = least_heating(
+            t_mass,
+            free_mass_degc[..., t],
+            free_air_degc[..., t],
+            t_lower_degc[..., t],
+            k_mass,
+            k_air,
+            gain_mass_per_kwh,
+            gain_air_per_kwh,
+            has_heating,
+        )
+        out.append(t_air)
     return torch.stack(out, -1)
 
 
 def mass_temperature_ceiling(
+    t_lower_degc: torch.Tensor,
     t_upper_degc: torch.Tensor,
     free_mass_degc: torch.Tensor,
     free_air_degc: torch.Tensor,
-    kappa_mass: torch.Tensor,
-    kappa_air: torch.Tensor,
+    k_mass: torch.Tensor,
+    k_air: torch.Tensor,
+    gain_mass_per_kwh: torch.Tensor,
+    gain_air_per_kwh: torch.Tensor,
 ) -> torch.Tensor:
-    """Highest mass temperature at the start of each step from which zero heating keeps every later air
-    temperature within its upper bound, ``[*B, T + 1]`` (``+inf`` at the end of the day).
+    """Highest mass temperature at the start of each step from which the rest of the day is feasible,
+    ``[*B, T + 1]`` (``+inf`` at the end of the day).
 
-    Backward recursion: ``M[t] = min((T_UB[t] - free_air[t]) / k_air, (M[t+1] - free_mass[t]) / k_mass)``.
+    From ``T_m[t]``, the least heating (:func:`least_heating`) is the coolest continuation; the rest of the day is
+    feasible iff it keeps every later ``T_air <= T_UB``. Under it the air is ``max(T_LB, k_air T_m + fa)`` (so the
+    bound is ``k_air T_m + fa <= T_UB``, as ``T_LB <= T_UB``) and the next mass is the non-decreasing piecewise-
+    linear ``m'(T_m)``: ``k_mass T_m + fm`` above the breakpoint ``T_b = (T_LB - fa) / k_air``, and
+    ``c T_m + fm + gain_mass (T_LB - fa) / gain_air`` below it, ``c = k_mass - gain_mass k_air / gain_air >= 0``.
+    Backward: ``M[t] = min((T_UB - fa) / k_air, max{T_m : m'(T_m) <= M[t+1]})``.
     """
-    k_mass = kappa_mass[..., T_MASS]
-    k_air = kappa_air[..., T_MASS]
     n_steps = t_upper_degc.shape[-1]
-    ceiling = [torch.full_like(k_mass, float("inf"))] * (n_steps + 1)
+    slope_heated = k_mass - gain_mass_per_kwh * k_air / gain_air_per_kwh
+    ceiling = [torch.full_like(free_mass_degc[..., 0] + k_mass, float("inf"))] * (n_steps + 1)
     for t in range(n_steps - 1, -1, -1):
-        ceiling[t] = torch.minimum(
-            (t_upper_degc[..., t] - free_air_degc[..., t]) / k_air,
-            (ceiling[t + 1] - free_mass_degc[..., t]) / k_mass,
+        fm, fa, lower, nxt = free_mass_degc[..., t], free_air_degc[..., t], t_lower_degc[..., t], ceiling[t + 1]
+        air_limit = (t_upper_degc[..., t] - fa) / k_air
+        breakpoint_degc = (lower - fa) / k_air
+        unheated = (nxt - fm) / k_mass  # the limit where no heating is needed at the limit
+        heated_offset = fm + gain_mass_per_kwh * (lower - fa) / gain_air_per_kwh
+        heated = torch.where(
+            slope_heated > 0,
+            (nxt - heated_offset) / slope_heated.clamp(min=1e-300),
+            torch.full_like(nxt, -float("inf")),
         )
+        mass_limit = torch.where(k_mass * breakpoint_degc + fm <= nxt, unheated, heated)
+        ceiling[t] = torch.minimum(air_limit, mass_limit)
     return torch.stack(ceiling, -1)
+
+
+def heating_monotonicity(kappa_mass: torch.Tensor, kappa_air: torch.Tensor) -> torch.Tensor:
+    """``c = k_mass - gain_mass k_air / gain_air`` (from the kappa vectors, ``[*B]``): how much warmer the mass is
+    next step per K warmer now when the air is held at its lower bound. The comfort rule needs ``c >= 0``."""
+    return kappa_mass[..., T_MASS] - kappa_mass[..., P_EL] * kappa_air[..., T_MASS] / kappa_air[..., P_EL]
 
 
 def heating_window(
@@ -201,7 +269,7 @@ def heating_window(
         (t_upper_degc - t_air_free) / gain_air_per_kwh,
         (ceiling_next_degc - t_mass_free_next) / gain_mass_per_kwh,
     ).clamp(min=0.0)
-    conflict = (heat_min > heat_max) & has_heating
+    conflict = (heat_min > heat_max + CONFLICT_TOL_KWH) & has_heating
     heat_max = torch.maximum(heat_max, heat_min)
     zero = torch.zeros_like(heat_min)
     heat_min = torch.where(has_heating, heat_min, zero)
@@ -218,6 +286,28 @@ def apply_heating(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Next mass temperature and this step's air temperature for ``heat_kwh`` of heating electricity."""
     return t_mass_free_next_degc + gain_mass_per_kwh * heat_kwh, t_air_free_degc + gain_air_per_kwh * heat_kwh
+
+
+def comfort_violation(
+    t_air_degc: torch.Tensor,
+    t_lower_degc: torch.Tensor,
+    t_upper_degc: torch.Tensor,
+    step_h: torch.Tensor | float,
+    has_heating: torch.Tensor,
+) -> torch.Tensor:
+    """Discomfort of a step [K h]: how far the air is outside the nominal comfort band, times the step length.
+
+    ``(max(T_air - T_UB, 0) + max(T_LB - T_air, 0)) dt`` for a home with heating, 0 without (no comfort
+    constraint). With the comfort rule the lower part is always 0 and the upper part is the overheating that the
+    building cannot avoid (or that a policy chooses).
+
+    Examples:
+        >>> comfort_violation(torch.tensor([23.0, 19.0]), torch.tensor(18.0), torch.tensor(22.0), 0.5,
+        ...                   torch.tensor(True))
+        tensor([0.5000, 0.0000])
+    """
+    outside = (t_air_degc - t_upper_degc).clamp(min=0.0) + (t_lower_degc - t_air_degc).clamp(min=0.0)
+    return torch.where(has_heating, outside * step_h, torch.zeros_like(outside))
 
 
 def gain_per_kwh(kappa: torch.Tensor, dt_h: float) -> torch.Tensor:

@@ -362,6 +362,17 @@ class SystemParams:
                     f"building of home {i}: opaque conductance H_op = {float(g['h_op'][i]):.4g} W/K must be below "
                     f"the mass coupling H_ms = {float(g['h_ms'][i]):.4g} W/K (check the U-values and areas)"
                 )
+        # The comfort rule relies on a warmer mass staying warmer when the air is held at its lower bound.
+        kappa_mass, kappa_air = thermal.kappa_from_building(dt_h=self.dt_h, **building)
+        slope = thermal.heating_monotonicity(kappa_mass, kappa_air)
+        for i in range(self.n_homes):
+            if values["has_heating"][i] and not slope[i] > 0:
+                raise ParameterError(
+                    f"building of home {i}: k_mass - gain_mass k_air / gain_air = {float(slope[i]):.4g} must be > 0 "
+                    "(the comfort rule needs a warmer mass to stay warmer when the air is held at its lower bound; "
+                    "every ISO 13790 class, c_mass_j_per_m2k 80e3-370e3, passes at 30 min and 1 h steps: check "
+                    "c_mass_j_per_m2k, h_ms_w_per_m2k and dt_h)"
+                )
 
     def required_temperature(self) -> list[list[float]]:
         """Required indoor temperature per home and step, ``[n_homes][T]`` in degC."""

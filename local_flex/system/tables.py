@@ -124,6 +124,7 @@ def build_day_tables(
         "homes": model.homes,
         "per_home": per_home,
         "shape": (n_days, n_homes, n_steps),
+        "dt_h": params.dt_h,
         "household": {"cum_arrived_kwh": cum_arrived, "cum_due_kwh": cum_due},
     }
     channels = {"fixed_kwh": fixed, "pv_kwh": homes[schema.PV].to(f64)}
@@ -138,7 +139,7 @@ def build_day_tables(
     carbon_cost = costs.carbon_cost_per_kwh(sc[schema.CARBON].to(f64), params.grid.scc_gbp_per_tco2)
     system = torch.stack([price, carbon_cost, price + carbon_cost], dim=-1)  # [D, T, 3]
     # A finite stand-in for +inf keeps float32 arithmetic clean (the bound is never reached).
-    home = torch.nan_to_num(home, posinf=1e6)
+    home = torch.nan_to_num(home, posinf=1e6, neginf=-1e6)
 
     def cast(x: torch.Tensor) -> torch.Tensor:
         return x.to(device=device, dtype=dtype if x.is_floating_point() else x.dtype).contiguous()

@@ -9,7 +9,6 @@ from local_flex.evaluation.metrics import CostSummary
 from local_flex.evaluation.policies import BaselinePolicy
 from local_flex.optim import InfeasibleDayError, SolverFailure, solve_days
 from local_flex.scenario import ScenarioError, schema
-from local_flex.scenario.params import ComfortParams, SystemParams
 
 F64 = torch.float64
 
@@ -31,25 +30,6 @@ def test_an_infeasible_ev_day_names_day_home_and_family(setup):
     assert (err.day, err.home, err.family) == (2, 1, "EV battery")
     assert "day 2, home 1" in str(err) and "EV battery" in str(err)
     assert isinstance(err, ScenarioError)
-
-
-def test_an_infeasible_comfort_day_names_day_home_step_and_family():
-    # home 1 must be at exactly 50 degC from 07:00 to 08:00 and exactly 16 degC at every other step
-    comfort = ComfortParams(
-        t_required_high_degc=[20.0, 50.0],
-        high_periods_h=((7.0, 8.0),),
-        t_lower_offset_k=0.0,
-        t_upper_offset_k=0.0,
-        preheat_window_h=0.0,
-    )
-    params = SystemParams(n_homes=2, comfort=comfort)
-    scenario = random_scenario(params, 2, seed=0)
-    with pytest.raises(InfeasibleDayError) as info:
-        solve_days(scenario, params)
-    err = info.value
-    assert (err.day, err.home, err.family, err.step) == (1, 1, "comfort", 7)
-    assert "day 1, home 1" in str(err) and "comfort" in str(err) and "07:00" in str(err)
-    solve_days(scenario[:1], params)  # day 0 is feasible
 
 
 def test_a_malformed_scenario_is_a_scenario_error(setup):

@@ -3,7 +3,7 @@ import torch
 from torch.testing import assert_close
 
 from local_flex.physics import thermal
-from local_flex.scenario.params import BuildingParams, ComfortParams, SystemParams
+from local_flex.scenario.params import BuildingParams, ComfortParams, ParameterError, SystemParams
 
 KAPPA_MASS = [0.067050, 0.911624, 0.088376, 2.065e-4, 5.777e-4]
 KAPPA_AIR = [0.230481, 0.847324, 0.152676, 2.635e-4, 3.3252e-3]
@@ -84,21 +84,75 @@ def test_comfort_bounds_preheat_raises_upper_bound_five_hours_ahead():
     assert upper[21] == 22.0 and upper[22] == 18.0
 
 
-def test_ceiling_keeps_every_later_air_temperature_within_bounds_with_zero_heating():
+def _least_heating_day(homes, t_m, start, fm, fa, lower):
+    """Air temperatures from ``start`` to the end of the day with the least heating, from mass ``t_m``."""
+    km, ka = homes["kappa_mass"][0], homes["kappa_air"][0]
+    g_m, g_a = float(thermal.gain_per_kwh(homes["kappa_mass"], 1.0)[0]), float(thermal.gain_per_kwh(ka, 1.0))
+    air = []
+    for t in range(start, 24):
+        free = float(ka[1]) * t_m + float(fa[0, t])
+        heat = max((float(lower[0, t]) - free) / g_a, 0.0)
+        air.append(free + g_a * heat)
+        t_m = float(km[1]) * t_m + float(fm[0, t]) + g_m * heat
+    return air
+
+
+@pytest.mark.parametrize("warm", [0.0, 14.0], ids=["cold", "mild"])
+def test_ceiling_is_exactly_the_feasibility_frontier_of_the_least_heating(warm):
+    """From M[t] the least heating keeps every later air temperature within the upper bound; from a little above
+    M[t] it does not (where the bound binds later)."""
     homes = default_homes()
     km, ka = homes["kappa_mass"], homes["kappa_air"]
-    t_out = torch.linspace(-3, 10, 24, dtype=torch.float64).unsqueeze(0)
+    hours = torch.arange(24, dtype=torch.float64)
+    t_out = (2.0 + warm * torch.clamp(1 - (hours - 14).abs() / 8, min=0)).unsqueeze(0)
     solar = torch.zeros_like(t_out)
     fm, fa = thermal.exogenous_terms(km, t_out, solar), thermal.exogenous_terms(ka, t_out, solar)
-    upper = homes["t_upper_degc"]
-    ceiling = thermal.mass_temperature_ceiling(upper, fm, fa, km, ka)
-    for start in range(24):
-        t_m = ceiling[0, start]
-        for t in range(start, 24):
-            t_air = ka[0, 1] * t_m + fa[0, t]
-            assert float(t_air) <= float(upper[0, t]) + 1e-9
-            t_m = km[0, 1] * t_m + fm[0, t]
+    lower, upper = homes["t_lower_degc"], homes["t_upper_degc"]
+    physics = (
+        km[:, thermal.T_MASS],
+        ka[:, thermal.T_MASS],
+        thermal.gain_per_kwh(km, 1.0),
+        thermal.gain_per_kwh(ka, 1.0),
+    )
+    ceiling = thermal.mass_temperature_ceiling(lower, upper, fm, fa, *physics)
     assert torch.isinf(ceiling[0, 24])
+    binding = 0
+    for start in range(24):
+        m = float(ceiling[0, start])
+        air = _least_heating_day(homes, m, start, fm, fa, lower)
+        assert all(a <= float(u) + 1e-9 for a, u in zip(air, upper[0, start:]))
+        above = _least_heating_day(homes, m + 1e-3, start, fm, fa, lower)
+        binding += any(a > float(u) + 1e-9 for a, u in zip(above, upper[0, start:]))
+    assert binding == 24  # the frontier is tight at every step
+
+
+def test_least_heating_air_temperature_meets_the_lower_bound_and_is_unheated_where_warm_enough():
+    homes = default_homes()
+    km, ka = homes["kappa_mass"], homes["kappa_air"]
+    t_out = torch.linspace(-3, 25, 24, dtype=torch.float64).unsqueeze(0)
+    solar = torch.zeros_like(t_out)
+    fm, fa = thermal.exogenous_terms(km, t_out, solar), thermal.exogenous_terms(ka, t_out, solar)
+    physics = (km[:, 1], ka[:, 1], thermal.gain_per_kwh(km, 1.0), thermal.gain_per_kwh(ka, 1.0))
+    air = thermal.least_heating_air_temperature(
+        homes["t_mass_initial_degc"], fm, fa, homes["t_lower_degc"], *physics, torch.tensor([True])
+    )
+    torch.testing.assert_close(
+        air[0], torch.tensor(_least_heating_day(homes, 16.0, 0, fm, fa, homes["t_lower_degc"]), dtype=torch.float64)
+    )
+    assert bool((air >= homes["t_lower_degc"] - 1e-9).all())
+    unheated = thermal.least_heating_air_temperature(
+        homes["t_mass_initial_degc"], fm, fa, homes["t_lower_degc"], *physics, torch.tensor([False])
+    )
+    assert bool((unheated <= air + 1e-12).all()) and bool((unheated < homes["t_lower_degc"]).any())
+
+
+def test_a_building_outside_the_comfort_rule_is_refused():
+    # Every ISO 13790 class (80-370 kJ/m2K) passes at 30 min and 1 h steps; a far lighter mass does not.
+    for c_mass in (80e3, 110e3, 165e3, 260e3, 370e3):
+        SystemParams(building=BuildingParams(c_mass_j_per_m2k=c_mass))
+    with pytest.raises(ParameterError, match="home 1.*must be > 0"):
+        SystemParams(n_homes=2, building=BuildingParams(c_mass_j_per_m2k=[165e3, 10e3]))
+    SystemParams(n_homes=2, building=BuildingParams(c_mass_j_per_m2k=[165e3, 10e3], has_heating=[True, False]))
 
 
 def test_heating_window_hand_case():

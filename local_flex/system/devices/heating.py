@@ -24,6 +24,7 @@ class HeatingDevice(Device):
         "free_air_degc",
         "t_lower_degc",
         "t_upper_degc",
+        "t_upper_nominal_degc",
         "t_mass_ceiling_next_degc",
         "t_required_degc",
     )
@@ -35,8 +36,10 @@ class HeatingDevice(Device):
         "t_mass_free_next_degc",
         "heat_conflict",
         "t_required_degc",
+        "t_lower_degc",
+        "t_upper_nominal_degc",
     )
-    decision_keys = ("heat_kwh", "t_air_degc")
+    decision_keys = ("heat_kwh", "t_air_degc", "comfort_violation_kh")
     bool_keys = frozenset({"heat_conflict"})
     window_bounds = ("heat_min_kwh", "heat_max_kwh")
     cvx_keys = ("free_mass_degc", "free_air_degc", "t_lower_degc", "t_upper_degc")
@@ -52,30 +55,34 @@ class HeatingDevice(Device):
             k_air=homes["kappa_air"][:, thermal.T_MASS],
             gain_mass_per_kwh=thermal.gain_per_kwh(homes["kappa_mass"], dt_h),
             gain_air_per_kwh=thermal.gain_per_kwh(homes["kappa_air"], dt_h),
+            step_h=torch.full_like(homes["t_mass_initial_degc"], dt_h),
         )
         return out
 
     def day_table(self, context):
         scenario, homes = context["scenario"], context["homes"]
         n_days, n_homes, n_steps = context["shape"]
+        c = self.constants(homes, context["dt_h"])
         t_out = scenario["t_out_degc"].to(torch.float64).unsqueeze(1)  # [D, 1, T]
         solar = scenario["solar_gain_w"].to(torch.float64).unsqueeze(1)
-        kappa_mass = homes["kappa_mass"].unsqueeze(0)  # [1, n, 5]
-        kappa_air = homes["kappa_air"].unsqueeze(0)
-        free_mass = thermal.exogenous_terms(kappa_mass, t_out, solar)  # [D, n, T]
-        free_air = thermal.exogenous_terms(kappa_air, t_out, solar)
-        unheated = thermal.unheated_air_temperature(
-            homes["t_mass_initial_degc"].expand(n_days, n_homes), free_mass, free_air, kappa_mass, kappa_air
+        free_mass = thermal.exogenous_terms(homes["kappa_mass"].unsqueeze(0), t_out, solar)  # [D, n, T]
+        free_air = thermal.exogenous_terms(homes["kappa_air"].unsqueeze(0), t_out, solar)
+        t_lower = homes["t_lower_degc"].expand(n_days, n_homes, n_steps)
+        t_upper = homes["t_upper_degc"].expand(n_days, n_homes, n_steps)
+        physics = [c[k] for k in ("k_mass", "k_air", "gain_mass_per_kwh", "gain_air_per_kwh")]
+        # Comfort rule (docs/model.md): the upper bound is raised to the air temperature of the least heating that
+        # meets the lower bound, the coolest day the building can have; then every day is feasible.
+        least = thermal.least_heating_air_temperature(
+            context["per_home"]("t_mass_initial_degc"), free_mass, free_air, t_lower, *physics, c["has_heating"]
         )
-        t_upper = torch.maximum(homes["t_upper_degc"].expand(n_days, n_homes, n_steps), unheated)
-        ceiling = thermal.mass_temperature_ceiling(
-            t_upper, free_mass, free_air, kappa_mass.expand(n_days, -1, -1), kappa_air.expand(n_days, -1, -1)
-        )
+        t_upper_effective = torch.maximum(t_upper, least)
+        ceiling = thermal.mass_temperature_ceiling(t_lower, t_upper_effective, free_mass, free_air, *physics)
         return {
             "free_mass_degc": free_mass,
             "free_air_degc": free_air,
-            "t_lower_degc": homes["t_lower_degc"].expand(n_days, n_homes, n_steps),
-            "t_upper_degc": t_upper,
+            "t_lower_degc": t_lower,
+            "t_upper_degc": t_upper_effective,
+            "t_upper_nominal_degc": t_upper,
             "t_mass_ceiling_next_degc": ceiling[..., 1:],
             "t_required_degc": homes["t_required_degc"].expand(n_days, n_homes, n_steps),
         }
@@ -105,6 +112,8 @@ class HeatingDevice(Device):
             "t_mass_free_next_degc": t_mass_free_next,
             "heat_conflict": conflict,
             "t_required_degc": step["t_required_degc"],
+            "t_lower_degc": step["t_lower_degc"],
+            "t_upper_nominal_degc": step["t_upper_nominal_degc"],
         }
 
     def decide(self, action, window):
@@ -121,9 +130,12 @@ class HeatingDevice(Device):
             c["gain_mass_per_kwh"],
             c["gain_air_per_kwh"],
         )
+        violation = thermal.comfort_violation(
+            t_air, window["t_lower_degc"], window["t_upper_nominal_degc"], c["step_h"], c["has_heating"]
+        )
         return Realised(
             state={"t_mass_degc": t_mass_next},
-            decisions={"heat_kwh": primary, "t_air_degc": t_air},
+            decisions={"heat_kwh": primary, "t_air_degc": t_air, "comfort_violation_kh": violation},
             balance=[primary],
         )
 
