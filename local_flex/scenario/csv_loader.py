@@ -114,10 +114,23 @@ def _clock(ts: pd.Timestamp) -> str:
     return ts.strftime("%H:%M")
 
 
+def _parse_float64(raw: pd.Series) -> np.ndarray:
+    """Text column as float64, correctly rounded; entries that are not numbers become NaN.
+
+    pandas < 3 parses strings in ``pd.to_numeric`` with a fast parser that is off by one ulp for about a third of
+    17-digit values, which breaks the exact CSV round trip; numpy's conversion (Python's ``float``) rounds
+    correctly. pandas only locates the bad entries, on the error path.
+    """
+    try:
+        return np.asarray(raw.to_numpy(dtype=object, na_value=np.nan), dtype=np.float64)
+    except (TypeError, ValueError):
+        return pd.to_numeric(raw, errors="coerce").to_numpy(dtype=np.float64)
+
+
 def _numeric(frame: pd.DataFrame, column: str, where: Where, name: str) -> np.ndarray:
     """Column as float64; errors name the row's day, home (if any), column and value."""
     raw = frame[column]
-    values = pd.to_numeric(raw, errors="coerce").to_numpy(dtype=np.float64)
+    values = _parse_float64(raw)
     bad = ~np.isfinite(values)
     if bad.any():
         rows = np.flatnonzero(bad)
