@@ -1,0 +1,23 @@
+"""The LV distribution network under the homes: feeders, placement, power flow, penalties and convex constraints.
+
+Self-contained (torch, numpy, scipy, pandapower, cvxpy; nothing from the env or the optimiser), so that a coupling
+stage can wire it in after the homes:
+
+    feeder = load_feeder("ieee_eu_lv")                      # Feeder: radial tree in pu, transformer, load buses
+    placement = place_homes(feeder, 55, seed=0)             # Placement: home -> bus (save placement.to_dict())
+    model = NetworkModel(feeder, placement)                 # precomputed sensitivities on the reduced tree
+    flow = model.lindistflow(p_kw)                          # p_kw [..., n] -> v_pu [..., n], transformer loading
+    costs = network_costs(flow.v2_pu, flow.transformer_loading_pu, flow.p_transformer_kw,
+                          transformer_rating_kva=model.transformer_rating_kva, params=NetworkParams(), dt_h=1.0)
+    exact = ac_power_flow(feeder, placement, p_kw)          # AC reference (power-grid-model batch or pandapower)
+    net = lindistflow_cvx(model, p_net_kwh, dt_h, params)   # (local_flex.network.cvx) constraints + convex penalty
+
+Sign convention: positive power is import (a home drawing from the feeder). See docs/network.md.
+"""
+
+from .errors import NetworkError
+from .feeders import BUILT_IN_FEEDERS, Feeder, Transformer, load_feeder
+from .placement import Placement, free_bus_ids, place_homes
+
+__all__ = ["BUILT_IN_FEEDERS", "Feeder", "NetworkError", "Placement", "Transformer", "free_bus_ids", "load_feeder",
+           "place_homes"]  # fmt: skip
