@@ -17,7 +17,9 @@ Sign convention: positive power is import (a home drawing from the feeder). See 
 
 from .errors import NetworkError
 from .feeders import BUILT_IN_FEEDERS, Feeder, Transformer, load_feeder
+from .linear import FlowResult, NetworkModel
 from .placement import Placement, free_bus_ids, place_homes
+from .tree import ReducedTree, reduce_tree
 
-__all__ = ["BUILT_IN_FEEDERS", "Feeder", "NetworkError", "Placement", "Transformer", "free_bus_ids", "load_feeder",
-           "place_homes"]  # fmt: skip
+__all__ = ["BUILT_IN_FEEDERS", "Feeder", "FlowResult", "NetworkError", "NetworkModel", "Placement", "ReducedTree",
+           "Transformer", "free_bus_ids", "load_feeder", "place_homes", "reduce_tree"]  # fmt: skip
