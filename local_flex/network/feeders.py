@@ -49,6 +49,9 @@ class Transformer:
             no-load voltage is ``slack_pu / ratio`` [-].
         hv_bus, lv_bus: pandapower indices of its HV and LV buses.
         index: its pandapower index in ``net.trafo``.
+        current_factor: loading = ``|I_lv| [pu] * s_base_kva / rating_kva * current_factor``: pandapower's
+            current-based loading, the larger of ``I_hv * vn_hv`` and ``I_lv * vn_lv`` at the rated voltages
+            (1 when those equal the buses' nominal voltages and there is no tap) [-].
     """
 
     r_pu: float
@@ -58,6 +61,7 @@ class Transformer:
     hv_bus: int
     lv_bus: int
     index: int
+    current_factor: float = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -354,6 +358,8 @@ def _from_net(net, label: str, slack_pu: float, s_base_kva: float, line_ratings:
         if table in net and len(net[table]):
             net[table] = net[table].iloc[0:0]
 
+    if "tap_dependency_table" not in net.trafo:  # data from before pandapower 3 (the IEEE set): say "no table"
+        net.trafo["tap_dependency_table"] = False
     ext = _table(net, "ext_grid")
     if ext is None or len(ext) != 1:
         raise NetworkError(
@@ -482,15 +488,28 @@ def _from_net(net, label: str, slack_pu: float, s_base_kva: float, line_ratings:
     )
 
 
+def _float(value) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
+
+
 def _transformer(row, index: int, vn, s_base_kva: float, where: str) -> Transformer:
     """Series impedance and ratio as pandapower computes them (ratio tap changer; magnetising branch neglected)."""
     table = row.get("tap_dependency_table", False)
     if isinstance(table, (bool, np.bool_)) and bool(table):
         raise NetworkError(f"{where}: transformer {index} uses a tap dependency table, which is not supported")
     vn_hv, vn_lv = float(row["vn_hv_kv"]), float(row["vn_lv_kv"])
-    tap_pos, tap_neutral, step = (float(row.get(c, math.nan)) for c in ("tap_pos", "tap_neutral", "tap_step_percent"))
-    if all(math.isfinite(v) for v in (tap_pos, tap_neutral, step)):
-        factor = 1.0 + (tap_pos - tap_neutral) * step / 100.0
+    # pandapower >= 3 applies a tap only for a "Ratio" or "Symmetrical" changer ("Ideal" shifts the angle only);
+    # nets without the column (older data) apply any finite tap
+    changer = row.get("tap_changer_type", "Ratio")
+    tap_pos, tap_neutral, step = (_float(row.get(c)) for c in ("tap_pos", "tap_neutral", "tap_step_percent"))
+    if changer in ("Ratio", "Symmetrical") and all(math.isfinite(v) for v in (tap_pos, tap_neutral, step)):
+        du = (tap_pos - tap_neutral) * step / 100.0
+        angle = math.radians(_float(row.get("tap_step_degree")) if math.isfinite(_float(row.get("tap_step_degree")))
+                             else 0.0)  # fmt: skip
+        factor = math.hypot(1.0 + du * math.cos(angle), du * math.sin(angle))
         if row.get("tap_side") == "hv":
             vn_hv *= factor
         elif row.get("tap_side") == "lv":
@@ -507,6 +526,8 @@ def _transformer(row, index: int, vn, s_base_kva: float, where: str) -> Transfor
             f"sn {row['sn_mva']} MVA"
         )
     ratio = (vn_hv / vn[hv_bus]) / (vn_lv / vn[lv_bus])
+    # I_hv = I_lv / ratio in pu; each side's current counts at its rated (untapped) voltage
+    current_factor = max(float(row["vn_lv_kv"]) / vn[lv_bus], float(row["vn_hv_kv"]) / vn[hv_bus] / ratio)
     return Transformer(
         r_pu=float(r),
         x_pu=float(math.sqrt(z * z - r * r)),
@@ -515,4 +536,5 @@ def _transformer(row, index: int, vn, s_base_kva: float, where: str) -> Transfor
         hv_bus=hv_bus,
         lv_bus=lv_bus,
         index=index,
+        current_factor=float(current_factor),
     )

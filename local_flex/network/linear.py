@@ -97,6 +97,8 @@ class NetworkModel:
         r_nodes, x_nodes = tree.common_path()  # [m, n] pu
         home = tree.home_node
         self.transformer_rating_kva = feeder.transformer.rating_kva
+        # loading per kVA of flow at 1 pu (per pu of LV current x s_base): pandapower's current-based loading
+        self._loading_per_kva = feeder.transformer.current_factor / self.transformer_rating_kva
         # float64 masters; _tensors casts them once per (device, dtype)
         self._np = {
             # LinDistFlow: w = w0 - p_kw @ m.T; per kW of p and per kvar of q [pu^2 / kW]
@@ -105,7 +107,7 @@ class NetworkModel:
             "node_p": 2.0 * r_nodes / s_base,
             "node_q": 2.0 * x_nodes / s_base,
             "downstream": tree.downstream().toarray(),  # [m-1, n]
-            "branch_rating_kva": tree.rating_kva[1:],
+            "branch_rating_kva": _branch_ratings(tree, feeder.transformer.current_factor),
             # Z-bus in pu, as the real block [[R^T, X^T], [-X^T, R^T]] acting on [I_re, I_im]
             "zbus_home": _block(r_nodes[home], x_nodes[home]),
             "zbus_node": _block(r_nodes, x_nodes),
@@ -181,7 +183,7 @@ class NetworkModel:
             drop = p @ m["home_p"] + q @ m["home_q"]
             p_tr, q_tr = p.sum(-1), q.sum(-1)
         v2 = w0 - drop
-        loading = torch.hypot(p_tr, q_tr) / self.transformer_rating_kva
+        loading = torch.hypot(p_tr, q_tr) * self._loading_per_kva
         out = {
             "v2_pu": v2,
             "v_pu": v2.clamp_min(0.0).sqrt(),
@@ -246,7 +248,7 @@ class NetworkModel:
             "v_pu": v2.sqrt(),
             "p_transformer_kw": v_slack * tot_re * s_base,
             "q_transformer_kvar": -v_slack * tot_im * s_base,
-            "transformer_loading_pu": torch.hypot(tot_re, tot_im) * s_base / self.transformer_rating_kva,
+            "transformer_loading_pu": torch.hypot(tot_re, tot_im) * s_base * self._loading_per_kva,
             "residual_pu": residual,
         }
         if nodes or branches:
@@ -264,6 +266,13 @@ class NetworkModel:
                     branch_loading_pu=torch.hypot(b_re, b_im) * s_base / m["branch_rating_kva"],
                 )
         return FlowResult(**out)
+
+
+def _branch_ratings(tree: ReducedTree, current_factor: float) -> np.ndarray:
+    """Branch ratings [kVA], the transformer's as seen by its current-based loading."""
+    out = tree.rating_kva[1:].copy()
+    out[tree.transformer_node - 1] /= current_factor
+    return out
 
 
 def _block(r: np.ndarray, x: np.ndarray) -> np.ndarray:

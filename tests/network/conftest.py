@@ -46,6 +46,7 @@ def three_bus_net(*, tap_pos: int = 0, tap_side: str = "hv"):
     pp.create_transformer_from_parameters(
         net, hv, lv, sn_mva=0.4, vn_hv_kv=10.0, vn_lv_kv=0.4, vk_percent=4.0, vkr_percent=1.0, pfe_kw=0.0,
         i0_percent=0.0, tap_side=tap_side, tap_pos=tap_pos, tap_neutral=0, tap_step_percent=2.5, tap_min=-2, tap_max=2,
+        tap_changer_type="Ratio",
     )  # fmt: skip
     pp.create_line_from_parameters(net, lv, end, length_km=0.1, r_ohm_per_km=0.2, x_ohm_per_km=0.08, c_nf_per_km=0.0,
                                    max_i_ka=0.2)  # fmt: skip
