@@ -15,11 +15,13 @@ stage can wire it in after the homes:
 Sign convention: positive power is import (a home drawing from the feeder). See docs/network.md.
 """
 
+from .ac import ACResult, ac_power_flow, has_power_grid_model
 from .errors import NetworkError
 from .feeders import BUILT_IN_FEEDERS, Feeder, Transformer, load_feeder
 from .linear import FlowResult, NetworkModel
 from .placement import Placement, free_bus_ids, place_homes
 from .tree import ReducedTree, reduce_tree
 
-__all__ = ["BUILT_IN_FEEDERS", "Feeder", "FlowResult", "NetworkError", "NetworkModel", "Placement", "ReducedTree",
-           "Transformer", "free_bus_ids", "load_feeder", "place_homes", "reduce_tree"]  # fmt: skip
+__all__ = ["ACResult", "BUILT_IN_FEEDERS", "Feeder", "FlowResult", "NetworkError", "NetworkModel", "Placement",
+           "ReducedTree", "Transformer", "ac_power_flow", "free_bus_ids", "has_power_grid_model", "load_feeder",
+           "place_homes", "reduce_tree"]  # fmt: skip
