@@ -16,12 +16,42 @@ Sign convention: positive power is import (a home drawing from the feeder). See 
 """
 
 from .ac import ACResult, ac_power_flow, has_power_grid_model
+from .costs import (
+    NetworkCosts,
+    limit_excess_kw,
+    network_costs,
+    network_metrics,
+    transformer_overload_kva,
+    voltage_violation_pu2,
+)
 from .errors import NetworkError
 from .feeders import BUILT_IN_FEEDERS, Feeder, Transformer, load_feeder
 from .linear import FlowResult, NetworkModel
+from .params import NetworkParams
 from .placement import Placement, free_bus_ids, place_homes
 from .tree import ReducedTree, reduce_tree
 
-__all__ = ["ACResult", "BUILT_IN_FEEDERS", "Feeder", "FlowResult", "NetworkError", "NetworkModel", "Placement",
-           "ReducedTree", "Transformer", "ac_power_flow", "free_bus_ids", "has_power_grid_model", "load_feeder",
-           "place_homes", "reduce_tree"]  # fmt: skip
+__all__ = [
+    "ACResult",
+    "BUILT_IN_FEEDERS",
+    "Feeder",
+    "FlowResult",
+    "NetworkCosts",
+    "NetworkError",
+    "NetworkModel",
+    "NetworkParams",
+    "Placement",
+    "ReducedTree",
+    "Transformer",
+    "ac_power_flow",
+    "free_bus_ids",
+    "has_power_grid_model",
+    "limit_excess_kw",
+    "load_feeder",
+    "network_costs",
+    "network_metrics",
+    "place_homes",
+    "reduce_tree",
+    "transformer_overload_kva",
+    "voltage_violation_pu2",
+]
