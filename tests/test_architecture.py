@@ -16,8 +16,13 @@ FORBIDDEN = {
     "modules": {"evaluation", "objectives", "optim", "tabular"},
     "objectives": {"evaluation", "modules", "optim", "tabular"},
     "optim": {"evaluation", "modules", "objectives", "tabular"},
+    # self-contained: wired in by a coupling stage, it may use physics only
+    "network": {"scenario", "envs", "evaluation", "modules", "objectives", "optim", "reference", "tabular", "training"},
 }
-THIRD_PARTY_FORBIDDEN = {"physics": {"torchrl", "hydra", "omegaconf", "tensordict"}}
+THIRD_PARTY_FORBIDDEN = {
+    "physics": {"torchrl", "hydra", "omegaconf", "tensordict"},
+    "network": {"torchrl", "hydra", "omegaconf", "tensordict"},
+}
 
 
 def imported_modules(path: Path) -> set[str]:
