@@ -172,6 +172,8 @@ def _pgm(feeder, placement, p, q, tolerance_kva):
     for column in ("vk0_percent", "vkr0_percent", "si0_hv_partial"):
         if column in net.trafo:  # zero-sequence data: unused by a balanced calculation, and the converter warns
             net.trafo[column] = np.nan
+    # the converter clips a no-load current below the iron losses (i0 < pfe / sn) and says so; clip it first
+    net.trafo["i0_percent"] = np.maximum(net.trafo.i0_percent, 0.1 * net.trafo.pfe_kw / net.trafo.sn_mva)
     converter = PandaPowerConverter(log_level=logging.ERROR)
     data, _ = converter.load_input_data(net, make_extra_info=False)
     # pandapower's ext_grid is an ideal source; power-grid-model's default has 10 GVA short-circuit power
