@@ -5,6 +5,8 @@ import math
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 pytest.importorskip("pandapower")
 
@@ -148,3 +150,14 @@ def test_cuda_matches_cpu(dorf):
         assert gpu.v_pu.device.type == "cuda"
         torch.testing.assert_close(gpu.v_pu.cpu(), cpu.v_pu)
         torch.testing.assert_close(gpu.transformer_loading_pu.cpu(), cpu.transformer_loading_pu)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), home=st.integers(0, 11), extra_kw=st.floats(0.1, 20.0))
+def test_more_import_never_raises_a_voltage(dorf, seed, home, extra_kw):
+    model = NetworkModel(dorf, place_homes(dorf, 12, seed=seed % 7))
+    p = torch.empty(12, dtype=torch.float64).uniform_(-5, 10, generator=torch.Generator().manual_seed(seed))
+    more = p.clone()
+    more[home] += extra_kw
+    a, b = model.lindistflow(p, nodes=True), model.lindistflow(more, nodes=True)
+    assert (b.v_node_pu <= a.v_node_pu + 1e-15).all() and b.v_pu[home] < a.v_pu[home]
