@@ -12,8 +12,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "local_flex"
 # package -> local_flex subpackages it must not import
 _ABOVE_SYSTEM = {"envs", "evaluation", "modules", "objectives", "optim", "reference", "tabular", "training"}
 FORBIDDEN = {
-    "physics": {"scenario", "system"} | _ABOVE_SYSTEM,
-    "scenario": {"system"} | _ABOVE_SYSTEM,
+    "physics": {"scenario", "system", "network"} | _ABOVE_SYSTEM,
+    "scenario": {"system", "network"} | _ABOVE_SYSTEM,
     "system": _ABOVE_SYSTEM,
     "envs": {"physics", "evaluation", "modules", "objectives", "optim", "reference", "tabular", "training"},
     "reference": {"physics", "system", "envs", "evaluation", "modules", "objectives", "optim", "tabular", "training"},
@@ -21,8 +21,13 @@ FORBIDDEN = {
     "objectives": {"evaluation", "modules", "optim", "tabular", "training", "system", "physics"},
     "optim": {"envs", "evaluation", "modules", "objectives", "tabular", "training"},
     "evaluation": {"training", "tabular", "modules", "objectives"},
+    # self-contained: the system's coupling stage wires it in; it may use physics only
+    "network": {"scenario", "system"} | _ABOVE_SYSTEM,
 }
-THIRD_PARTY_FORBIDDEN = {"physics": {"torchrl", "hydra", "omegaconf", "tensordict"}}
+THIRD_PARTY_FORBIDDEN = {
+    "physics": {"torchrl", "hydra", "omegaconf", "tensordict"},
+    "network": {"torchrl", "hydra", "omegaconf", "tensordict"},
+}
 
 
 def imported_modules(path: Path) -> set[str]:
