@@ -10,11 +10,15 @@ from local_flex.scenario import schema
 from local_flex.scenario.params import SystemParams
 
 
-def random_scenario(params: SystemParams, n_days: int, seed: int, *, price_low: float = 0.05) -> TensorDict:
+def random_scenario(
+    params: SystemParams, n_days: int, seed: int, *, price_low: float = 0.05, mild_share: float = 0.0
+) -> TensorDict:
     """Random feasible days: arbitrary plug-in patterns (away at the start or the end of the day too), trips that
     bring cars home below the floor, bursts of demand, PV, cold and mild weather, noisy prices.
 
-    Trips are shrunk until the day is feasible for each home's EV (so every draw is a valid scenario).
+    ``mild_share`` of the days (drawn after everything else, so the other days do not change) get a cool night and
+    a warm sunny afternoon, where the comfort rule's raised upper bound binds. Trips are shrunk until the day is
+    feasible for each home's EV (so every draw is a valid scenario).
     """
     g = torch.Generator().manual_seed(seed)
     n, T, dt = params.n_homes, params.n_steps, params.dt_h
@@ -53,6 +57,13 @@ def random_scenario(params: SystemParams, n_days: int, seed: int, *, price_low: 
         driving = torch.where(bad.unsqueeze(-1), driving * 0.7, driving)
     else:
         driving = torch.where(bad.unsqueeze(-1), torch.zeros_like(driving), driving)
+    if mild_share > 0:
+        mild = rand(n_days, 1) < mild_share
+        hours = torch.arange(T, dtype=f64) * dt
+        shape = torch.clamp(1 - (hours - 14).abs() / 9, min=0)
+        night, peak = 6.0 + 6.0 * rand(n_days, 1), 20.0 + 8.0 * rand(n_days, 1)
+        t_out = torch.where(mild, night + (peak - night) * shape, t_out)
+        solar = torch.where(mild, 2500.0 * rand(n_days, 1) * torch.clamp(1 - (hours - 13).abs() / 4, min=0), solar)
     return TensorDict(
         {
             schema.PRICE: price,

@@ -2,12 +2,17 @@
 
 One convention serves every device: heating and flexible load use the one-sided map (``a`` in [0, 1] from the
 least to the most), the EV battery the two-sided map (``a`` in [-1, 1] around the no-action point). The inverse
-maps return a fixed value (0) where the window is empty, never a random number.
+maps return a fixed value (0) where the window is empty, never a random number; a window narrower than
+:data:`EMPTY_WINDOW_TOL` counts as empty, so rounding noise (a window of 1e-15 kWh where two bounds meet, a solver's
+1e-9 kWh) is never recorded as an action.
 """
 
 from __future__ import annotations
 
 import torch
+
+EMPTY_WINDOW_TOL = 1e-6
+"""Windows (or sides of a two-sided window) narrower than this [kWh] are empty for the inverse maps."""
 
 
 def from_unit_action(action: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
@@ -21,9 +26,14 @@ def from_unit_action(action: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -
 
 
 def to_unit_action(value: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
-    """Inverse of :func:`from_unit_action`; 0 where the window is empty (``hi <= lo``)."""
+    """Inverse of :func:`from_unit_action`; 0 where the window is empty (``hi - lo <= EMPTY_WINDOW_TOL``).
+
+    Examples:
+        >>> to_unit_action(torch.tensor([1.5, 1.0 + 1e-9]), torch.tensor(1.0), torch.tensor([3.0, 1.0 + 2e-9]))
+        tensor([0.2500, 0.0000])
+    """
     width = hi - lo
-    has_room = width > 0
+    has_room = width > EMPTY_WINDOW_TOL
     ratio = (value - lo) / torch.where(has_room, width, torch.ones_like(width))
     return torch.where(has_room, ratio.clamp(0.0, 1.0), torch.zeros_like(ratio))
 

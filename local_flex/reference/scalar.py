@@ -28,6 +28,10 @@ BASELINES = (INFLEXIBLE, COMFORT_MATCHED)
 
 # Tolerance of the feasibility comparisons (kWh).
 FEASIBILITY_TOL_KWH = 1e-9
+# The inverse action maps treat windows narrower than this (kWh) as empty: rounding noise is never an action.
+EMPTY_WINDOW_TOL_KWH = 1e-6
+# A heating conflict is counted where the least heating exceeds the most by more than this (kWh).
+CONFLICT_TOL_KWH = 1e-5
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:
@@ -253,11 +257,12 @@ def _two_sided(a: float, lo: float, hi: float) -> float:
 
 
 def _two_sided_inverse(value: float, lo: float, hi: float) -> float:
-    """Inverse of :func:`_two_sided`; 0 where the chosen side of the window is empty."""
+    """Inverse of :func:`_two_sided`; 0 where the chosen side of the window is empty (narrower than
+    ``EMPTY_WINDOW_TOL_KWH``)."""
     z = _clamp(0.0, lo, hi)
     if value >= z:
-        return (value - z) / (hi - z) if hi > z else 0.0
-    return -(z - value) / (z - lo) if z > lo else 0.0
+        return min(max((value - z) / (hi - z), 0.0), 1.0) if hi - z > EMPTY_WINDOW_TOL_KWH else 0.0
+    return -min(max((z - value) / (z - lo), 0.0), 1.0) if z - lo > EMPTY_WINDOW_TOL_KWH else 0.0
 
 
 def _one_sided(a: float, lo: float, hi: float) -> float:
@@ -266,8 +271,8 @@ def _one_sided(a: float, lo: float, hi: float) -> float:
 
 
 def _one_sided_inverse(value: float, lo: float, hi: float) -> float:
-    """Inverse of :func:`_one_sided`; 0 where the window is empty."""
-    return (value - lo) / (hi - lo) if hi > lo else 0.0
+    """Inverse of :func:`_one_sided`; 0 where the window is empty (narrower than ``EMPTY_WINDOW_TOL_KWH``)."""
+    return min(max((value - lo) / (hi - lo), 0.0), 1.0) if hi - lo > EMPTY_WINDOW_TOL_KWH else 0.0
 
 
 # ================================================================================================ the day
@@ -284,6 +289,7 @@ _HOME_OUTPUTS = (
     "heat_max_kwh",
     "heat_kwh",
     "heat_conflict",
+    "comfort_violation_kh",
     "flex_min_kwh",
     "flex_max_kwh",
     "flex_served_kwh",
@@ -359,21 +365,30 @@ class _Home:
         km, ka = self.kappa_mass, self.kappa_air
         self.free_mass = [km[0] + km[2] * t_out[t] + km[3] * solar[t] for t in range(n_steps)]
         self.free_air = [ka[0] + ka[2] * t_out[t] + ka[3] * solar[t] for t in range(n_steps)]
-        # No policy can be cooler than the building left unheated all day: where that is above T_UB, the
-        # effective upper bound is that temperature (model.md "Space heating").
-        t_mass_unheated = fields["t_mass_initial_degc"][i]
+        # Comfort rule (model.md "Space heating"): the least heating that keeps T_air >= T_LB is the coolest day the
+        # building can have; the upper bound is raised to that day's air temperature, so no day is infeasible.
+        self.t_upper_nominal = list(self.t_upper)
+        t_mass_least = fields["t_mass_initial_degc"][i]
         for t in range(n_steps):
-            t_air_unheated = ka[1] * t_mass_unheated + self.free_air[t]
-            self.t_upper[t] = max(self.t_upper[t], t_air_unheated)
-            t_mass_unheated = km[1] * t_mass_unheated + self.free_mass[t]
-        # Ceiling M[t] of the mass temperature: from T_m[t] <= M[t], zero heating keeps every later
-        # T_air <= T_UB (M[T] = +inf).
+            t_air_free = ka[1] * t_mass_least + self.free_air[t]
+            least = max((self.t_lower[t] - t_air_free) / self.gain_air, 0.0) if self.has_heating else 0.0
+            self.t_upper[t] = max(self.t_upper[t], t_air_free + self.gain_air * least)
+            t_mass_least = km[1] * t_mass_least + self.free_mass[t] + self.gain_mass * least
+        # Ceiling M[t] of the mass temperature: from T_m[t] <= M[t], the least heating keeps every later
+        # T_air <= T_UB (M[T] = +inf). Under the least heating the air is max(T_LB, free air), so the bound is on
+        # the free air; the next mass is k_m T_m + fm while the free air is above T_LB, and rises with the
+        # heating needed to reach T_LB below it.
         self.ceiling = [math.inf] * (n_steps + 1)
         for t in range(n_steps - 1, -1, -1):
-            self.ceiling[t] = min(
-                (self.t_upper[t] - self.free_air[t]) / ka[1],
-                (self.ceiling[t + 1] - self.free_mass[t]) / km[1],
-            )
+            air_limit = (self.t_upper[t] - self.free_air[t]) / ka[1]
+            t_break = (self.t_lower[t] - self.free_air[t]) / ka[1]  # below: heating is needed
+            if km[1] * t_break + self.free_mass[t] <= self.ceiling[t + 1]:
+                mass_limit = (self.ceiling[t + 1] - self.free_mass[t]) / km[1]
+            else:
+                slope = km[1] - self.gain_mass * ka[1] / self.gain_air
+                offset = self.free_mass[t] + self.gain_mass * (self.t_lower[t] - self.free_air[t]) / self.gain_air
+                mass_limit = (self.ceiling[t + 1] - offset) / slope
+            self.ceiling[t] = min(air_limit, mass_limit)
 
         # --- Flexible load (model.md "Flexible household load"): cumulative arrivals and due amounts.
         f = fields["flexible_share_pu"][i]
@@ -464,7 +479,7 @@ def simulate_day(params: SystemParams, day: Mapping[str, Any], actions: Any) -> 
     Raises:
         ValueError: on series of the wrong length, wrong action shape, or an infeasible EV day.
     """
-    n_homes, n_steps = params.n_homes, params.n_steps
+    n_homes, n_steps, dt_h = params.n_homes, params.n_steps, params.dt_h
     baseline = actions if isinstance(actions, str) else None
     if baseline is not None and baseline not in BASELINES:
         raise ValueError(f"unknown baseline {baseline!r}; expected one of {BASELINES}")
@@ -545,9 +560,9 @@ def simulate_day(params: SystemParams, day: Mapping[str, Any], actions: Any) -> 
                     ),
                     0.0,
                 )
-                if heat_min > heat_max:  # comfort first: the least wins, and the conflict is counted
+                if heat_min > heat_max:  # comfort first: the least wins
+                    conflict = heat_min > heat_max + CONFLICT_TOL_KWH  # counted beyond rounding
                     heat_max = heat_min
-                    conflict = True
             else:
                 heat_min = heat_max = 0.0  # no heating, no comfort constraint
             if baseline is None:
@@ -561,6 +576,9 @@ def simulate_day(params: SystemParams, day: Mapping[str, Any], actions: Any) -> 
                 a_heat = _one_sided_inverse(heat, heat_min, heat_max)
             t_air = t_air_free + home.gain_air * heat
             home.t_mass = t_mass_free + home.gain_mass * heat
+            violation = 0.0
+            if home.has_heating:  # discomfort: outside the nominal band [T_LB, T_UB], times the step
+                violation = (max(t_air - home.t_upper_nominal[t], 0.0) + max(home.t_lower[t] - t_air, 0.0)) * dt_h
 
             # --- Flexible load: the due part plus a share of the rest of the queue
             # (model.md "Flexible household load").
@@ -616,6 +634,7 @@ def simulate_day(params: SystemParams, day: Mapping[str, Any], actions: Any) -> 
                 "heat_max_kwh": heat_max,
                 "heat_kwh": heat,
                 "heat_conflict": conflict,
+                "comfort_violation_kh": violation,
                 "flex_min_kwh": flex_min,
                 "flex_max_kwh": flex_max,
                 "flex_served_kwh": served,

@@ -50,23 +50,27 @@ def system_params(draw):
     )
 
 
-def unheated_air_temperature(params, scenario):
-    """Air temperature with zero heating all day, by hand from kappa ([days, n, T])."""
+def least_heating_air_temperature(params, scenario):
+    """Air temperature with the least heating that keeps T_air >= T_LB all day, by hand from kappa ([days, n, T]):
+    the coolest day any policy can have, to which the comfort rule raises the upper bound."""
     homes_p = params.home_tensors(F64)
     km, ka = homes_p["kappa_mass"], homes_p["kappa_air"]
+    g_m, g_a = km[:, 4] * 1000 / params.dt_h, ka[:, 4] * 1000 / params.dt_h
     t_m = homes_p["t_mass_initial_degc"].expand(scenario.batch_size[0], -1)
     out = []
     for t in range(params.n_steps):
         x_e = scenario["t_out_degc"][:, t : t + 1], scenario["solar_gain_w"][:, t : t + 1]
-        out.append(ka[:, 0] + ka[:, 1] * t_m + ka[:, 2] * x_e[0] + ka[:, 3] * x_e[1])
-        t_m = km[:, 0] + km[:, 1] * t_m + km[:, 2] * x_e[0] + km[:, 3] * x_e[1]
+        free = ka[:, 0] + ka[:, 1] * t_m + ka[:, 2] * x_e[0] + ka[:, 3] * x_e[1]
+        heat = ((homes_p["t_lower_degc"][:, t] - free) / g_a).clamp(min=0) * homes_p["has_heating"]
+        out.append(free + g_a * heat)
+        t_m = km[:, 0] + km[:, 1] * t_m + km[:, 2] * x_e[0] + km[:, 3] * x_e[1] + g_m * heat
     return torch.stack(out, -1)
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(params=system_params(), seed=st.integers(0, 10_000), action_seed=st.integers(0, 10_000))
 def test_invariants_hold_for_any_actions(params, seed, action_seed):
-    scenario = random_scenario(params, n_days=2, seed=seed)
+    scenario = random_scenario(params, n_days=2, seed=seed, mild_share=0.5)
     env = FlexEnv(scenario, params, dtype=F64)
     homes_p = params.home_tensors(F64)
     cap, e0, floor = homes_p["e_capacity_kwh"], homes_p["e_initial_kwh"], homes_p["e_min_kwh"]
@@ -75,7 +79,7 @@ def test_invariants_hold_for_any_actions(params, seed, action_seed):
     T = params.n_steps
     actions = full_random_actions(2, N_HOMES, T, action_seed, corner_share=0.0)
     last_plugged = torch.where(plugged, torch.arange(T), -1).amax(-1)  # [days, n]
-    unheated_air = unheated_air_temperature(params, scenario)
+    least_air = least_heating_air_temperature(params, scenario)
     td = env.reset()
     served_flex = torch.zeros(2, N_HOMES, dtype=F64)
     consumption = torch.zeros(2, N_HOMES, dtype=F64)
@@ -105,14 +109,14 @@ def test_invariants_hold_for_any_actions(params, seed, action_seed):
         assert (info["b_in_kwh"][~at_home] == 0).all() and (info["b_out_kwh"][~at_home] == 0).all()
         is_last = last_plugged == t
         torch.testing.assert_close(e_after[is_last], e0.expand_as(e_after)[is_last])
-        # Comfort: never below the lower bound; never above the upper bound, unless zero heating all day is
-        # already warmer (the effective bound) or the lower bound forced it (a counted conflict).
+        # Comfort: never below the lower bound; never above the upper bound, unless the least heating that meets
+        # the lower bound is already warmer (the comfort rule's raised bound); never a heating conflict.
         heating = homes_p["has_heating"].expand_as(e_after)
         t_air = info["t_air_degc"]
         assert (t_air[heating] >= homes_p["t_lower_degc"][:, t].expand_as(t_air)[heating] - 1e-6).all()
-        too_warm = t_air > homes_p["t_upper_degc"][:, t] + 1e-6
-        excused = unheated_air[..., t] > homes_p["t_upper_degc"][:, t] - 1e-6
-        assert (~too_warm | excused | ~heating | info["heat_conflict"]).all()
+        too_warm = t_air > torch.maximum(homes_p["t_upper_degc"][:, t], least_air[..., t]) + 1e-6
+        assert (~too_warm | ~heating).all()
+        assert not bool(info["heat_conflict"].any())
         served_flex += info["flex_served_kwh"]
         consumption += info["consumption_kwh"]
         # Flexible demand is served by its deadline.

@@ -27,6 +27,7 @@ HOME_KEYS = {
     ("info", "distribution_gbp"): "home_distribution_gbp",
     ("info", "storage_gbp"): "home_storage_gbp",
     ("info", "heat_conflict"): "heat_conflict",
+    ("info", "comfort_violation_kh"): "comfort_violation_kh",
 }
 WINDOW_KEYS = {
     "ev_delta_min_kwh": "delta_min_kwh",
@@ -102,7 +103,7 @@ def assert_matches(env_record, final, reference, day):
 
 def compare_random_actions(params, seed):
     n_days = 2
-    scenario = random_scenario(params, n_days, seed)
+    scenario = random_scenario(params, n_days, seed, mild_share=0.5)
     # Every device type's action (some at the corners, where windows are often tight); the env takes its columns.
     actions = full_random_actions(n_days, params.n_homes, params.n_steps, seed + 1)
     env = FlexEnv(scenario, params, dtype=F64)
@@ -132,7 +133,7 @@ def test_random_parameters_random_actions(params, seed):
 @pytest.mark.parametrize("kind", ["inflexible", "comfort_matched"])
 def test_baselines_match_reference(kind):
     params = heterogeneous_params(4)
-    scenario = random_scenario(params, 2, seed=5)
+    scenario = random_scenario(params, 2, seed=5, mild_share=0.5)
     baseline = BaselinePolicy(params, kind)
     record, final = run_env(FlexEnv(scenario, params, dtype=F64), lambda td, t: baseline(td))
     for day in range(2):

@@ -16,7 +16,7 @@ from local_flex.reference import (
     kappa_coefficients,
     simulate_day,
 )
-from local_flex.reference.scalar import _comfort_bounds, _conductances
+from local_flex.reference.scalar import EMPTY_WINDOW_TOL_KWH, _comfort_bounds, _conductances
 from local_flex.scenario.params import (
     BuildingParams,
     ComfortParams,
@@ -237,24 +237,25 @@ def test_most_heating_keeps_every_later_air_temperature_below_the_upper_bound():
     assert t_air_after > 18.0 + 0.1
 
 
-def test_heating_conflict_the_least_heating_wins():
+def test_comfort_rule_raises_the_upper_bound_to_the_least_heating_day_and_counts_the_excess():
     # No comfort band and no pre-heating (T_LB = T_UB = T_req), mild day: heating the air to 20 degC at steps
-    # 8-9 warms the mass so much that the free air of step 10 would exceed 16 degC; comfort first.
+    # 7-9 warms the mass so much that the free air of step 10 exceeds 16 degC whatever is done. The previous rule
+    # counted heating conflicts here; the comfort rule raises the upper bound to that day, so there are none, the
+    # most heating at 7-9 is exactly the least, and the excess over 16 degC is discomfort.
     params = SystemParams(
         ev=EVParams(e_capacity_kwh=0.0),
         comfort=ComfortParams(t_lower_offset_k=0.0, t_upper_offset_k=0.0, preheat_window_h=0.0),
         flex=FlexParams(flexible_share_pu=0.0),
     )
     result = simulate_day(params, make_day([home(plugged=False)], t_out=13.0), constant_actions(0.0, 1.0, 0.0))
-    conflicts = [t for t in range(T) if result["heat_conflict"][0][t]]
-    assert 8 in conflicts and 9 in conflicts and 21 in conflicts
-    assert all(t in (7, 8, 9) or 17 <= t <= 21 for t in conflicts)
-    for t in conflicts:
-        assert result["heat_min_kwh"][0][t] == result["heat_max_kwh"][0][t] == result["heat_kwh"][0][t] > 0.0
-        assert result["t_air_degc"][0][t] == pytest.approx(20.0, abs=1e-9)
-    # Too warm with no heating is not a conflict (heating cannot cool).
-    assert result["t_air_degc"][0][10] > 16.0 + 0.1
-    assert not result["heat_conflict"][0][10] and result["heat_kwh"][0][10] == 0.0
+    assert not any(result["heat_conflict"][0])
+    for t in (7, 8, 9):
+        assert result["heat_min_kwh"][0][t] == pytest.approx(result["heat_max_kwh"][0][t], abs=1e-9)
+        assert result["heat_kwh"][0][t] > 0.0 and result["t_air_degc"][0][t] == pytest.approx(20.0, abs=1e-9)
+    assert result["t_air_degc"][0][10] > 16.0 + 0.1 and result["heat_kwh"][0][10] == 0.0
+    excess = result["t_air_degc"][0][10] - 16.0
+    assert result["comfort_violation_kh"][0][10] == pytest.approx(excess)
+    assert result["comfort_violation_kh"][0][8] == pytest.approx(0.0, abs=1e-9)
 
 
 def test_home_without_heating_has_no_heating_and_no_conflict():
@@ -392,7 +393,8 @@ def test_flexible_load_served_at_once_and_half():
     assert at_once["flex_served_kwh"][0] == pytest.approx([0.1] * T, abs=1e-12)
     inflexible = simulate_day(params, day, "inflexible")
     assert inflexible["flex_served_kwh"][0] == pytest.approx([0.1] * T, abs=1e-12)
-    assert [step[0][2] for step in inflexible["actions"]] == [1.0] * T
+    # At the last step everything left is due: the window is empty and its action the fixed value 0.
+    assert [step[0][2] for step in inflexible["actions"]] == [1.0] * (T - 1) + [0.0]
     half = simulate_day(params, day, constant_actions(0.0, 0.0, 0.5))
     # Step 0: window [0, 0.1] -> 0.05; step 1: window [0, 0.15] -> 0.075.
     assert half["flex_served_kwh"][0][:2] == pytest.approx([0.05, 0.075])
@@ -542,7 +544,8 @@ def test_baseline_actions_replay_to_the_same_decisions(baseline):
         for i in range(3):
             a_bat, a_heat, a_flex = base["actions"][t][i]
             assert -1.0 <= a_bat <= 1.0 and 0.0 <= a_heat <= 1.0 and 0.0 <= a_flex <= 1.0
-            assert a_flex == (1.0 if base["flex_max_kwh"][i][t] > base["flex_min_kwh"][i][t] else 0.0)
+            room = base["flex_max_kwh"][i][t] - base["flex_min_kwh"][i][t]
+            assert a_flex == (1.0 if room > EMPTY_WINDOW_TOL_KWH else 0.0)
             assert a_bat >= 0.0  # no V2G in the baselines
     # Inflexible: home 1 starts at E0 = 48 and stays there; home 0 recharges to 39 after its trip.
     assert base["e_ev_end_kwh"][:2] == pytest.approx([39.0, 48.0])

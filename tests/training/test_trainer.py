@@ -43,7 +43,7 @@ def test_training_beats_both_baselines_on_held_out_days(tmp_path):
         "-m",
         "trainers.facmac",
         *TINY,
-        "train.iterations=24",
+        "train.iterations=40",
         "seed=0",
         f"cache_dir={tmp_path / 'cache'}",
         f"hydra.run.dir={tmp_path / 'run'}",
