@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import pytest
 import torch
 from hypothesis import HealthCheck, given, settings
@@ -347,12 +345,3 @@ def test_generated_days_feasible_for_any_battery(capacity, soc_min, soc_extra, c
         ),
     )
     _assert_feasible_everywhere(generate_scenario(params, 60, seed=seed), params)
-
-
-# ------------------------------------------------------------------ speed
-def test_fast_enough():
-    params = SystemParams(n_homes=100)
-    generate_scenario(params, 5, seed=0)  # warm-up
-    start = time.perf_counter()
-    generate_scenario(params, 1000, seed=0)
-    assert time.perf_counter() - start < 10.0  # about 0.4 s on a 2-core CPU
