@@ -110,9 +110,11 @@ def _validate(scenario: TensorDictBase, params: SystemParams) -> None:
         if failure is None:
             raise
         d, i, code, count = failure
+        labels = schema.day_labels(scenario)
+        day = labels[d] if labels is not None else d
         more = f" ({count - 1} more infeasible (day, home) pairs)" if count > 1 else ""
         raise InfeasibleDayError(
-            f"day {d}, home {i}: infeasible, constraint family: EV battery - {ev.REASONS[code]}{more}. {err}",
+            f"day {day}, home {i}: infeasible, constraint family: EV battery - {ev.REASONS[code]}{more}. {err}",
             day=d,
             home=i,
             family="EV battery",

@@ -7,10 +7,11 @@
 - :func:`validate_scenario`: structure, values and EV feasibility checks, raising :class:`ScenarioError`.
 """
 
-from local_flex.scenario.csv_loader import load_csv_scenario, save_csv_scenario
+from local_flex.scenario.csv_loader import CsvData, load_csv_scenario, read_csv_data, save_csv_scenario
 from local_flex.scenario.gb2021 import default_gb2021_dir, load_gb2021
 from local_flex.scenario.generator import generate_scenario
 from local_flex.scenario.params import (
+    BatteryParams,
     BuildingParams,
     ComfortParams,
     EVParams,
@@ -23,7 +24,9 @@ from local_flex.scenario.params import (
 from local_flex.scenario.validation import ScenarioError, validate_scenario
 
 __all__ = [
+    "BatteryParams",
     "BuildingParams",
+    "CsvData",
     "ComfortParams",
     "EVParams",
     "FlexParams",
@@ -36,6 +39,7 @@ __all__ = [
     "generate_scenario",
     "load_csv_scenario",
     "load_gb2021",
+    "read_csv_data",
     "save_csv_scenario",
     "validate_scenario",
 ]

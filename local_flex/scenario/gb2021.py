@@ -200,6 +200,7 @@ def load_gb2021(
             schema.SOLAR: torch.zeros(n_days, n_steps, dtype=f64),
             schema.DAY_OF_WEEK: torch.tensor([d.weekday() for d in dates], dtype=torch.int64),
             schema.DAY_OF_YEAR: torch.tensor([d.timetuple().tm_yday - 1 for d in dates], dtype=torch.int64),
+            schema.DATE: torch.tensor([schema.date_code(d) for d in dates], dtype=torch.int64),
             schema.HOMES: households.get(schema.HOMES),
         },
         batch_size=[n_days],

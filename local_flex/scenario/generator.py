@@ -36,6 +36,7 @@ weekday/weekend pattern) only. The draw order is part of the model: changing the
 
 from __future__ import annotations
 
+import datetime as _dt
 import math
 
 import torch
@@ -51,6 +52,8 @@ DAYS_PER_YEAR = 365
 """The calendar of the generator is 2021 (not a leap year); day_of_year wraps after 365 days."""
 DAY_OF_WEEK_OF_1_JAN = 4
 """1 January 2021 was a Friday (0 = Monday)."""
+CALENDAR_YEAR = 2021
+"""The dates of generated days: day ``d`` after ``start_day_of_year`` is 1 January 2021 + that many days."""
 
 # ============================================================ household demand (model.md §12; CLNR TC1a/TC5)
 DEMAND_DAILY_MEAN_KWH = 9.5
@@ -477,6 +480,7 @@ def generate_scenario(
     seed: int,
     *,
     start_day_of_year: int = 0,
+    start_date: _dt.date | None = None,
     dtype: torch.dtype = torch.float32,
     device: torch.device | str = "cpu",
 ) -> TensorDict:
@@ -487,7 +491,10 @@ def generate_scenario(
         n_days: number of consecutive days (>= 1).
         seed: seed of the generator's own ``torch.Generator``; the global RNG is left untouched.
         start_day_of_year: day of year of the first day (0 = 1 January 2021, a Friday); sets the calendar
-        only. dtype: floating dtype of the series (generated in float64, then cast).
+            only.
+        start_date: the date of the first day instead (any year; its weekdays are the real ones): lays the
+            generated days on a real calendar (the CSV loader's generated EVs).
+        dtype: floating dtype of the series (generated in float64, then cast).
         device: device of the returned TensorDict (generated on the CPU, then moved).
 
     Returns:
@@ -530,9 +537,18 @@ def generate_scenario(
     g = torch.Generator(device="cpu")
     g.manual_seed(seed)
     n_homes, n_steps, dt_h = params.n_homes, params.n_steps, params.dt_h
-    absolute_day = start_day_of_year + torch.arange(n_days, dtype=torch.int64)
-    day_of_year = absolute_day % DAYS_PER_YEAR
-    day_of_week = (DAY_OF_WEEK_OF_1_JAN + absolute_day) % 7
+    if start_date is None:
+        absolute_day = start_day_of_year + torch.arange(n_days, dtype=torch.int64)
+        day_of_year = absolute_day % DAYS_PER_YEAR
+        day_of_week = (DAY_OF_WEEK_OF_1_JAN + absolute_day) % 7
+        first_date = _dt.date(CALENDAR_YEAR, 1, 1) + _dt.timedelta(days=start_day_of_year)
+    else:
+        first_date = start_date
+    calendar_days = [first_date + _dt.timedelta(days=d) for d in range(n_days)]
+    dates = torch.tensor([schema.date_code(d) for d in calendar_days], dtype=torch.int64)
+    if start_date is not None:
+        day_of_year = torch.tensor([d.timetuple().tm_yday - 1 for d in calendar_days], dtype=torch.int64)
+        day_of_week = torch.tensor([d.weekday() for d in calendar_days], dtype=torch.int64)
     weekend = (day_of_week >= 5).tolist()
 
     sky = _sky(g, n_days)
@@ -558,6 +574,7 @@ def generate_scenario(
             **{key: value.to(dtype) for key, value in system.items()},
             schema.DAY_OF_WEEK: day_of_week,
             schema.DAY_OF_YEAR: day_of_year,
+            schema.DATE: dates,
             schema.HOMES: homes,
         },
         batch_size=[n_days],

@@ -70,6 +70,39 @@ def _first_failures(mask: torch.Tensor) -> tuple[torch.Tensor, int]:
     return idx[:MAX_REPORTED_FAILURES].tolist(), int(idx.shape[0])
 
 
+def _expect(name: str, value: torch.Tensor, shape: tuple[int, ...], kind: str, sizes: str) -> None:
+    if tuple(value.shape) != shape:
+        raise ScenarioError(f"{name}: shape {list(value.shape)}, expected {list(shape)} ({sizes})")
+    ok = {
+        "float": value.is_floating_point(),
+        "bool": value.dtype == torch.bool,
+        "int64": value.dtype == torch.int64,
+    }[kind]
+    if not ok:
+        raise ScenarioError(f"{name}: dtype {value.dtype}, expected {kind}")
+
+
+def _check_series_structure(scenario: TensorDictBase, n_days: int, n_homes: int, n_steps: int, where: str) -> None:
+    """Keys, shapes and dtypes of the system and per-home series of ``scenario`` (or of its forecast)."""
+    prefix = f"{where}: " if where else ""
+    sizes = f"days = {n_days}, homes = params.n_homes = {n_homes}, T = params.n_steps = {n_steps}"
+    keys = set(scenario.keys())
+    missing = [k for k in (*_FLOAT_SYSTEM, schema.HOMES) if k not in keys]
+    if missing:
+        raise ScenarioError(f"{prefix}scenario is missing key(s) {missing}")
+    homes = scenario.get(schema.HOMES)
+    if not isinstance(homes, TensorDictBase):
+        raise ScenarioError(f"{prefix}scenario[{schema.HOMES!r}] must be a TensorDict of batch size [days, homes]")
+    missing = [k for k in schema.HOME_SERIES if k not in set(homes.keys())]
+    if missing:
+        raise ScenarioError(f"{prefix}scenario[{schema.HOMES!r}] is missing key(s) {missing}")
+    for key in _FLOAT_SYSTEM:
+        _expect(prefix + key, scenario.get(key), (n_days, n_steps), "float", sizes)
+    for key in _FLOAT_HOME:
+        _expect(prefix + key, homes.get(key), (n_days, n_homes, n_steps), "float", sizes)
+    _expect(prefix + schema.EV_PLUGGED, homes.get(schema.EV_PLUGGED), (n_days, n_homes, n_steps), "bool", sizes)
+
+
 def _check_structure(scenario: TensorDictBase, params: SystemParams) -> tuple[int, int, int]:
     if not isinstance(scenario, TensorDictBase):
         raise ScenarioError(f"a scenario must be a TensorDict, got {type(scenario).__name__}")
@@ -78,43 +111,24 @@ def _check_structure(scenario: TensorDictBase, params: SystemParams) -> tuple[in
     n_days, n_homes, n_steps = int(scenario.batch_size[0]), params.n_homes, params.n_steps
     if n_days < 1:
         raise ScenarioError("scenario has no days")
-    keys = set(scenario.keys())
-    missing = [k for k in (*_FLOAT_SYSTEM, *_CALENDAR, schema.HOMES) if k not in keys]
+    missing = [k for k in _CALENDAR if k not in set(scenario.keys())]
     if missing:
         raise ScenarioError(f"scenario is missing key(s) {missing}")
-    homes = scenario.get(schema.HOMES)
-    if not isinstance(homes, TensorDictBase):
-        raise ScenarioError(f"scenario[{schema.HOMES!r}] must be a TensorDict of batch size [days, homes]")
-    missing = [k for k in schema.HOME_SERIES if k not in set(homes.keys())]
-    if missing:
-        raise ScenarioError(f"scenario[{schema.HOMES!r}] is missing key(s) {missing}")
-
-    def expect(name: str, value: torch.Tensor, shape: tuple[int, ...], kind: str) -> None:
-        if tuple(value.shape) != shape:
-            raise ScenarioError(
-                f"{name}: shape {list(value.shape)}, expected {list(shape)} "
-                f"(days = {n_days}, homes = params.n_homes = {n_homes}, T = params.n_steps = {n_steps})"
-            )
-        ok = {
-            "float": value.is_floating_point(),
-            "bool": value.dtype == torch.bool,
-            "int64": value.dtype == torch.int64,
-        }[kind]
-        if not ok:
-            raise ScenarioError(f"{name}: dtype {value.dtype}, expected {kind}")
-
-    for key in _FLOAT_SYSTEM:
-        expect(key, scenario.get(key), (n_days, n_steps), "float")
+    _check_series_structure(scenario, n_days, n_homes, n_steps, "")
+    sizes = f"days = {n_days}"
     for key in _CALENDAR:
-        expect(key, scenario.get(key), (n_days,), "int64")
-    for key in _FLOAT_HOME:
-        expect(key, homes.get(key), (n_days, n_homes, n_steps), "float")
-    expect(schema.EV_PLUGGED, homes.get(schema.EV_PLUGGED), (n_days, n_homes, n_steps), "bool")
+        _expect(key, scenario.get(key), (n_days,), "int64", sizes)
+    if schema.DATE in scenario.keys():
+        _expect(schema.DATE, scenario.get(schema.DATE), (n_days,), "int64", sizes)
+    if schema.FORECAST in scenario.keys():
+        forecast = scenario.get(schema.FORECAST)
+        if not isinstance(forecast, TensorDictBase):
+            raise ScenarioError(f"scenario[{schema.FORECAST!r}] must be a TensorDict of batch size [days]")
+        _check_series_structure(forecast, n_days, n_homes, n_steps, schema.FORECAST)
     return n_days, n_homes, n_steps
 
 
-def _check_values(scenario: TensorDictBase, labels: _Labels) -> None:
-    homes = scenario.get(schema.HOMES)
+def _check_calendar(scenario: TensorDictBase, labels: _Labels) -> None:
     calendar_ranges = {schema.DAY_OF_WEEK: (0, 6), schema.DAY_OF_YEAR: (0, 365)}
     for key, (lo, hi) in calendar_ranges.items():
         value = scenario.get(key)
@@ -123,13 +137,30 @@ def _check_values(scenario: TensorDictBase, labels: _Labels) -> None:
             failures, count = _first_failures(bad)
             lines = [f"{labels.day(d)}, {key}: {int(value[d])}" for (d,) in failures]
             _raise_failures(f"{key} outside [{lo}, {hi}]", lines, count)
+    if schema.DATE in scenario.keys():
+        for d, code in enumerate(scenario.get(schema.DATE).tolist()):
+            try:
+                date = schema.date_of(code)
+            except ValueError:
+                raise ScenarioError(f"day {d}, {schema.DATE}: {code} is not a date YYYYMMDD") from None
+            expected = (date.weekday(), date.timetuple().tm_yday - 1)
+            got = (int(scenario.get(schema.DAY_OF_WEEK)[d]), int(scenario.get(schema.DAY_OF_YEAR)[d]))
+            if got != expected:
+                raise ScenarioError(
+                    f"day {date.isoformat()}: day_of_week / day_of_year {got} do not match the date {expected}"
+                )
+
+
+def _check_values(scenario: TensorDictBase, labels: _Labels, where: str = "") -> None:
+    homes = scenario.get(schema.HOMES)
+    prefix = f"{where} " if where else ""
 
     def system_failures(key: str, bad: torch.Tensor, what: str) -> None:
         if bad.any():
             value = scenario.get(key)
             failures, count = _first_failures(bad)
             lines = [f"{labels.day(d)}, {key}: {what} {float(value[d, t])!r} at {labels.step(t)}" for d, t in failures]
-            _raise_failures(f"{what} in {key}", lines, count)
+            _raise_failures(f"{what} in {prefix}{key}", lines, count)
 
     def home_failures(key: str, bad: torch.Tensor, what: str) -> None:
         if bad.any():
@@ -139,7 +170,7 @@ def _check_values(scenario: TensorDictBase, labels: _Labels) -> None:
                 f"{labels.day(d)}, {labels.home(i)}, {key}: {what} {float(value[d, i, t])!r} at {labels.step(t)}"
                 for d, i, t in failures
             ]
-            _raise_failures(f"{what} in {key}", lines, count)
+            _raise_failures(f"{what} in {prefix}{key}", lines, count)
 
     for key in _FLOAT_SYSTEM:
         system_failures(key, ~torch.isfinite(scenario.get(key)), "non-finite value")
@@ -153,7 +184,7 @@ def _check_values(scenario: TensorDictBase, labels: _Labels) -> None:
     home_failures(schema.EV_DRIVING, homes.get(schema.EV_PLUGGED) & (driving > 0), "driving energy while plugged in")
 
 
-def _check_ev(scenario: TensorDictBase, params: SystemParams, labels: _Labels) -> None:
+def _check_ev(scenario: TensorDictBase, params: SystemParams, labels: _Labels, where: str = "") -> None:
     homes = scenario.get(schema.HOMES)
     n_days = int(scenario.batch_size[0])
     device = homes.get(schema.EV_PLUGGED).device
@@ -206,7 +237,7 @@ def _check_ev(scenario: TensorDictBase, params: SystemParams, labels: _Labels) -
                 f"{steps_plugged} of {plugged.shape[-1]} steps plugged in"
             )
         lines.append(f"{head} ({detail})")
-    _raise_failures("infeasible EV day(s)", lines, count)
+    _raise_failures(f"infeasible EV day(s){' in the ' + where if where else ''}", lines, count)
 
 
 def validate_scenario(
@@ -219,16 +250,17 @@ def validate_scenario(
     """Raise :class:`ScenarioError` unless ``scenario`` is a well-formed, feasible scenario for ``params``.
 
     Checks, in order: keys present (docs/scenarios.md); shapes ``[days, T]`` for the system series,
-    ``[days]`` for the calendar and ``[days, n_homes, T]`` for the per-home series with ``T =
-    params.n_steps``; dtypes (floating series, int64 calendar, bool ``ev_plugged``); calendar ranges; finite
-    values; demand, PV, driving energy, carbon intensity and solar gain >= 0; driving only where unplugged;
-    and the EV feasibility of every (day, home) (:func:`local_flex.physics.ev.energy_bounds` and
-    :func:`~local_flex.physics.ev.infeasibility_reason`, computed in float64).
+    ``[days]`` for the calendar (and the optional ``date``) and ``[days, n_homes, T]`` for the per-home series
+    with ``T = params.n_steps``; dtypes (floating series, int64 calendar, bool ``ev_plugged``); calendar ranges
+    and dates that agree with them; finite values; demand, PV, driving energy, carbon intensity and solar gain
+    >= 0; driving only where unplugged; and the EV feasibility of every (day, home)
+    (:func:`local_flex.physics.ev.energy_bounds` and :func:`~local_flex.physics.ev.infeasibility_reason`,
+    computed in float64). The same checks apply to the optional ``forecast`` part (what the homes are told).
 
     Args:
         scenario: the scenario, batch size ``[days]``.
         params: the system parameters it is meant for.
-        day_labels: optional name of each day for messages (e.g. its date); default: the day index.
+        day_labels: optional name of each day for messages; default: its ``date``, else the day index.
         home_labels: optional name of each home for messages (e.g. its id in a file); default: the home index.
 
     Raises:
@@ -236,6 +268,13 @@ def validate_scenario(
             listing the first few failures of the first failing check and the count of the others.
     """
     n_days, n_homes, _ = _check_structure(scenario, params)
+    if day_labels is None:
+        day_labels = schema.day_labels(scenario)
     labels = _Labels(n_days, n_homes, day_labels, home_labels, params.dt_h)
+    _check_calendar(scenario, labels)
     _check_values(scenario, labels)
     _check_ev(scenario, params, labels)
+    if schema.FORECAST in scenario.keys():
+        forecast = scenario.get(schema.FORECAST)
+        _check_values(forecast, labels, schema.FORECAST)
+        _check_ev(forecast, params, labels, schema.FORECAST)

@@ -28,7 +28,11 @@ def test_an_infeasible_ev_day_names_day_home_and_family(setup):
         solve_days(bad, params)
     err = info.value
     assert (err.day, err.home, err.family) == (2, 1, "EV battery")
-    assert "day 2, home 1" in str(err) and "EV battery" in str(err)
+    assert "day 2, home 1" in str(err) and "EV battery" in str(err)  # random_scenario has no dates: indices
+    dated = bad.clone()
+    dated["date"] = torch.tensor([20210104, 20210105, 20210106])
+    with pytest.raises(InfeasibleDayError, match="day 2021-01-06, home 1"):
+        solve_days(dated, params)
     assert isinstance(err, ScenarioError)
 
 

@@ -11,9 +11,11 @@ from local_flex.scenario import (
     SystemParams,
     generate_scenario,
     load_csv_scenario,
+    read_csv_data,
     save_csv_scenario,
     schema,
 )
+from local_flex.scenario.params import EVParams
 
 HOURLY = SystemParams(n_homes=3)
 HALF_HOURLY = SystemParams(n_homes=3, dt_h=0.5)
@@ -296,3 +298,102 @@ def test_unsupported_resolution(tmp_path):
     pd.DataFrame({**row, "ev_plugged": [1], "ev_driving_kwh": [0.0]}).to_csv(tmp_path / "h.csv", index=False)
     with pytest.raises(ScenarioError, match="30 min or 1 h grid"):
         load_csv_scenario(tmp_path / "s.csv", tmp_path / "h.csv", SystemParams(n_homes=1))
+
+
+# ------------------------------------------------------------------ data as users have it
+def _without_ev(homes_csv):
+    _edit(homes_csv, lambda f: f.drop(columns=["ev_plugged", "ev_driving_kwh"]))
+
+
+def test_ev_columns_are_optional_and_generated_evs_follow_the_calendar(files):
+    scenario, system_csv, homes_csv = files
+    _without_ev(homes_csv)
+    data = read_csv_data(system_csv, homes_csv)
+    assert not data.has_ev and data.n_homes == 3 and data.dates[0].isoformat() == "2021-01-11"
+    loaded = data.scenario(HOURLY, seed=4, dtype=torch.float64)
+    # The generated cars are the generator's on the same calendar (2021-01-11 is a Monday), seeded.
+    again = data.scenario(HOURLY, seed=4, dtype=torch.float64)
+    assert torch.equal(loaded["homes", "ev_driving_kwh"], again["homes", "ev_driving_kwh"])
+    generated = generate_scenario(HOURLY, N_DAYS, seed=4, start_date=data.dates[0], dtype=torch.float64)
+    assert torch.equal(loaded["homes", "ev_plugged"], generated["homes", "ev_plugged"])
+    assert torch.equal(loaded["homes", "demand_kwh"], scenario["homes", "demand_kwh"])  # the data's own demand
+    none = data.scenario(SystemParams(n_homes=3, ev=EVParams(e_capacity_kwh=0.0)), ev="none")
+    assert not bool(none["homes", "ev_plugged"].any()) and float(none["homes", "ev_driving_kwh"].abs().max()) == 0
+    with pytest.raises(ScenarioError, match="ev = 'data' but the file has no"):
+        data.scenario(HOURLY, ev="data")
+
+
+def test_one_ev_column_without_the_other_is_refused(files):
+    _, system_csv, homes_csv = files
+    _edit(homes_csv, lambda f: f.drop(columns=["ev_driving_kwh"]))
+    with pytest.raises(ScenarioError, match=r"has \['ev_plugged'\] but not \['ev_driving_kwh'\]"):
+        read_csv_data(system_csv, homes_csv)
+
+
+def test_the_fleet_size_comes_from_the_data(files):
+    _, system_csv, homes_csv = files
+    data = read_csv_data(system_csv, homes_csv)
+    assert data.n_homes == 3 and data.home_ids == ["0", "1", "2"]
+    with pytest.raises(ScenarioError, match="3 homes .* but params.n_homes = 5 .*leave n_homes unset"):
+        data.scenario(SystemParams(n_homes=5))
+
+
+def test_currency_comes_from_the_price_column_and_must_agree_with_the_declared_one(files):
+    scenario, system_csv, homes_csv = files
+    _edit(system_csv, lambda f: f.rename(columns={"price_gbp_per_kwh": "price_eur_per_kwh"}))
+    data = read_csv_data(system_csv, homes_csv)
+    assert data.currency == "EUR"
+    loaded = data.scenario(HOURLY, dtype=torch.float64)
+    assert torch.equal(loaded["price_gbp_per_kwh"], scenario["price_gbp_per_kwh"])  # the key stays, the unit is EUR
+    with pytest.raises(ScenarioError, match="is in EUR but the currency is declared as GBP"):
+        read_csv_data(system_csv, homes_csv, currency="GBP")
+
+
+def test_carbon_in_kg_per_kwh_is_refused_naming_the_unit(files):
+    _, system_csv, homes_csv = files
+    _edit(system_csv, lambda f: f.assign(carbon_g_per_kwh=pd.to_numeric(f["carbon_g_per_kwh"]) / 1000))
+    with pytest.raises(ScenarioError, match=r"carbon_g_per_kwh: the largest value is 0\.\d+, which can only be kg/kWh"):
+        read_csv_data(system_csv, homes_csv)
+
+
+def test_hour_ending_timestamps(files):
+    scenario, system_csv, homes_csv = files
+
+    def shift(frame):
+        stamps = pd.to_datetime(frame["timestamp"]) + pd.Timedelta(hours=1)
+        return frame.assign(timestamp=stamps.dt.strftime("%Y-%m-%dT%H:%M"))
+
+    _edit(system_csv, shift)
+    _edit(homes_csv, shift)
+    with pytest.raises(ScenarioError, match="hour-ending stamps 01:00..24:00.*timestamps=end"):
+        read_csv_data(system_csv, homes_csv)
+    loaded = load_csv_scenario(system_csv, homes_csv, HOURLY, timestamps="end", dtype=torch.float64)
+    _assert_equal(loaded, scenario)
+
+
+def test_home_attributes_override_the_parameters_and_pv_peak_defaults_to_the_data(files, tmp_path):
+    scenario, system_csv, homes_csv = files
+    data = read_csv_data(system_csv, homes_csv)
+    peak = (scenario["homes", "pv_kwh"].amax((0, 2))).tolist()
+    assert data.parameter_overrides() == {"pv.p_peak_kwp": pytest.approx(peak)}
+    attributes = tmp_path / "attributes.csv"
+    pd.DataFrame({"home": [2, 0, 1], "has_heating": [1, 0, 1], "pv_peak_kwp": [4.0, 0.0, 2.5]}).to_csv(
+        attributes, index=False
+    )
+    data = read_csv_data(system_csv, homes_csv, attributes_csv=attributes)
+    assert data.parameter_overrides() == {"building.has_heating": [False, True, True], "pv.p_peak_kwp": [0, 2.5, 4]}
+    pd.DataFrame({"home": [0, 1, 7], "colour": ["red", "blue", "green"]}).to_csv(attributes, index=False)
+    with pytest.raises(ScenarioError, match=r"unexpected column\(s\) \['colour'\]"):
+        read_csv_data(system_csv, homes_csv, attributes_csv=attributes)
+    pd.DataFrame({"home": [0, 1, 7], "has_heating": [1, 1, 1]}).to_csv(attributes, index=False)
+    with pytest.raises(ScenarioError, match=r"homes \['7'\] are not in the homes CSV; homes \['2'\] .* have no row"):
+        read_csv_data(system_csv, homes_csv, attributes_csv=attributes)
+    pd.DataFrame({"home": [0, 1, 2], "pv_peak_kwp": [1, -1, 2]}).to_csv(attributes, index=False)
+    with pytest.raises(ScenarioError, match="home 1, pv_peak_kwp: invalid value '-1'"):
+        read_csv_data(system_csv, homes_csv, attributes_csv=attributes)
+
+
+def test_dates_travel_with_the_scenario(files):
+    _, system_csv, homes_csv = files
+    loaded = load_csv_scenario(system_csv, homes_csv, HOURLY)
+    assert schema.day_labels(loaded) == ["2021-01-11", "2021-01-12", "2021-01-13", "2021-01-14"]

@@ -59,39 +59,43 @@ def test_wrong_dtypes(scenario):
 
 def test_calendar_range(scenario):
     scenario[schema.DAY_OF_WEEK][2] = 7
-    with pytest.raises(ScenarioError, match="day 2, day_of_week: 7"):
+    with pytest.raises(ScenarioError, match="day 2021-01-03, day_of_week: 7"):
         validate_scenario(scenario, PARAMS)
 
 
 def test_nan_names_day_home_column_and_step(scenario):
     scenario[schema.HOMES, schema.DEMAND][3, 1, 17] = float("nan")
-    with pytest.raises(ScenarioError, match=r"day 3, home 1, demand_kwh: non-finite value nan at step 17 \(17:00\)"):
+    with pytest.raises(
+        ScenarioError, match=r"day 2021-01-04, home 1, demand_kwh: non-finite value nan at step 17 \(17:00\)"
+    ):
         validate_scenario(scenario, PARAMS)
 
 
 def test_inf_in_system_series(scenario):
     scenario[schema.T_OUT][0, 5] = float("inf")
-    with pytest.raises(ScenarioError, match="day 0, t_out_degc: non-finite value inf at step 5"):
+    with pytest.raises(ScenarioError, match="day 2021-01-01, t_out_degc: non-finite value inf at step 5"):
         validate_scenario(scenario, PARAMS)
 
 
 @pytest.mark.parametrize("key", [schema.DEMAND, schema.PV])
 def test_negative_home_energy(scenario, key):
     scenario[schema.HOMES, key][4, 3, 2] = -0.25
-    with pytest.raises(ScenarioError, match=rf"day 4, home 3, {key}: negative value -0.25 at step 2"):
+    with pytest.raises(ScenarioError, match=rf"day 2021-01-05, home 3, {key}: negative value -0.25 at step 2"):
         validate_scenario(scenario, PARAMS)
 
 
 def test_negative_carbon(scenario):
     scenario[schema.CARBON][1, 0] = -1.0
-    with pytest.raises(ScenarioError, match="day 1, carbon_g_per_kwh: negative value -1.0"):
+    with pytest.raises(ScenarioError, match="day 2021-01-02, carbon_g_per_kwh: negative value -1.0"):
         validate_scenario(scenario, PARAMS)
 
 
 def test_driving_while_plugged(scenario):
     scenario[schema.HOMES, schema.EV_PLUGGED][2, 0, 3] = True
     scenario[schema.HOMES, schema.EV_DRIVING][2, 0, 3] = 1.5
-    with pytest.raises(ScenarioError, match="day 2, home 0, ev_driving_kwh: driving energy while plugged in 1.5"):
+    with pytest.raises(
+        ScenarioError, match="day 2021-01-03, home 0, ev_driving_kwh: driving energy while plugged in 1.5"
+    ):
         validate_scenario(scenario, PARAMS)
 
 
@@ -109,25 +113,29 @@ def test_trip_longer_than_battery(scenario):
     with pytest.raises(ScenarioError) as info:
         validate_scenario(scenario, PARAMS)
     message = str(info.value)
-    assert f"day 3, home 1, ev_driving_kwh: {ev.REASONS[ev.TRIPS_EXCEED_BATTERY]}" in message
+    assert f"day 2021-01-04, home 1, ev_driving_kwh: {ev.REASONS[ev.TRIPS_EXCEED_BATTERY]}" in message
     assert "48 kWh of driving" in message and "capacity 39 kWh" in message
 
 
 def test_too_little_time_to_recharge(scenario):
     _set_trip(scenario, 0, 3, 8, 22, 2.0)  # 28 kWh, back at 22:00, only 2 h to recharge
-    with pytest.raises(ScenarioError, match="day 0, home 3, ev_driving_kwh: trips cannot be served"):
+    with pytest.raises(ScenarioError, match="day 2021-01-01, home 3, ev_driving_kwh: trips cannot be served"):
         validate_scenario(scenario, PARAMS)
 
 
 def test_step_above_discharge_limit(scenario):
     _set_trip(scenario, 1, 0, 9, 10, 8.0)
-    with pytest.raises(ScenarioError, match=r"day 1, home 0, ev_driving_kwh: .*above the discharge limit.*8 kWh"):
+    with pytest.raises(
+        ScenarioError, match=r"day 2021-01-02, home 0, ev_driving_kwh: .*above the discharge limit.*8 kWh"
+    ):
         validate_scenario(scenario, PARAMS)
 
 
 def test_driving_without_ev(scenario):
     _set_trip(scenario, 2, 2, 9, 12, 1.0)
-    with pytest.raises(ScenarioError, match="day 2, home 2, ev_driving_kwh: driving energy for a home without an EV"):
+    with pytest.raises(
+        ScenarioError, match="day 2021-01-03, home 2, ev_driving_kwh: driving energy for a home without an EV"
+    ):
         validate_scenario(scenario, PARAMS)
 
 
