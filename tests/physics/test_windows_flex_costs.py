@@ -16,7 +16,9 @@ def test_signed_map_round_trips_and_stays_in_window(lo, width, a):
     assert float(lo_t) - 1e-12 <= float(value) <= float(hi_t) + 1e-12
     back = windows.to_signed_action(value, lo_t, hi_t)
     # Exact inside a window; a side narrower than the tolerance is empty (its action 0): off by at most its width.
-    tol = 1e-9 if width > windows.EMPTY_WINDOW_TOL else windows.EMPTY_WINDOW_TOL + 1e-12
+    neutral = min(max(0.0, lo), lo + width)
+    side = (lo + width - neutral) if float(value) >= neutral else (neutral - lo)
+    tol = 1e-9 if side > windows.EMPTY_WINDOW_TOL else windows.EMPTY_WINDOW_TOL + 1e-12
     assert float(windows.from_signed_action(back, lo_t, hi_t)) == pytest.approx(float(value), abs=tol)
 
 
