@@ -7,8 +7,15 @@ defaults:
   - _self_
   - ablation: none            # a named preset of the ablation (configs/ablation/); applied over the values below
 
-n_homes: 10
+n_homes: null                 # fleet size; null: the data's (CSV homes), or 10 for generated homes
 seed: 0
+forecast:                     # what homes are told before the day (docs/scenarios.md, "Forecasts")
+  kind: realistic             # perfect (foresight: an upper bound) | persistence | noisy | realistic
+  lag_days: 1                 # persistence: 1 = the previous day, 7 = the same weekday last week
+  carbon_mape: 0.10           # noisy: carbon intensity error (mean absolute percentage)
+  t_out_sigma_k: 1.5          # noisy: outdoor temperature error (std, K)
+  home_mape: 0.25             # noisy: own demand, PV and trip energy error
+  ev_plan: times_known        # known | times_known (plug-in times known, trip energy forecast)
 device: cpu
 mode: day_ahead               # day_ahead (one [T, 3] plan per home and day) | hourly (one action per step)
 
@@ -72,9 +79,9 @@ results_file: results.json
 
 hydra:
   run:
-    dir: outputs/facmac/${now:%Y-%m-%d_%H-%M-%S}_${algo.loss}_n${n_homes}_seed${seed}
+    dir: outputs/facmac/${now:%Y-%m-%d_%H-%M-%S}_${algo.loss}_seed${seed}
   sweep:
     dir: multirun/facmac/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${algo.loss}_n${n_homes}_seed${seed}
+    subdir: ${hydra.job.num}_${algo.loss}_seed${seed}
   job:
     chdir: false

@@ -4,8 +4,15 @@ defaults:
   - data: generator
   - _self_
 
-n_homes: 10
+n_homes: null                 # fleet size; null: the data's (CSV homes), or 10 for generated homes
 seed: 0
+forecast:                     # what homes are told before the day (docs/scenarios.md, "Forecasts")
+  kind: realistic             # perfect (foresight: an upper bound) | persistence | noisy | realistic
+  lag_days: 1                 # persistence: 1 = the previous day, 7 = the same weekday last week
+  carbon_mape: 0.10           # noisy: carbon intensity error (mean absolute percentage)
+  t_out_sigma_k: 1.5          # noisy: outdoor temperature error (std, K)
+  home_mape: 0.25             # noisy: own demand, PV and trip energy error
+  ev_plan: times_known        # known | times_known (plug-in times known, trip energy forecast)
 device: cpu
 method: omq                 # iql (own exploration, global reward) | oiq (optimum's actions) | omq (+ marginal rewards)
 
@@ -30,9 +37,9 @@ results_file: results.json
 
 hydra:
   run:
-    dir: outputs/qlearning/${now:%Y-%m-%d_%H-%M-%S}_${method}_n${n_homes}_seed${seed}
+    dir: outputs/qlearning/${now:%Y-%m-%d_%H-%M-%S}_${method}_seed${seed}
   sweep:
     dir: multirun/qlearning/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${method}_n${n_homes}_seed${seed}
+    subdir: ${hydra.job.num}_${method}_seed${seed}
   job:
     chdir: false

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDict
-from tensordict.nn import TensorDictSequential
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -46,6 +46,9 @@ class ActorSpec:
     local: tuple[str, ...]
     actions: tuple[tuple[str, float, float], ...] = PAPER_ACTIONS
     """``(name, low, high)`` of each action column (the device table of the fleet it was trained on)."""
+    information: tuple[tuple[str, object], ...] = (("kind", "perfect"),)
+    """The forecaster it was trained with (:class:`~local_flex.scenario.forecasts.ForecastConfig` fields): what it
+    expects to be told; files of format 1 (before forecasts) were trained with perfect information."""
 
     @property
     def action_names(self) -> tuple[str, ...]:
@@ -91,6 +94,31 @@ def save_actor(path: str | os.PathLike, actor: TensorDictSequential, spec: Actor
     return atomic_torch_save(path, blob)
 
 
+class ActionsByName(TensorDictModuleBase):
+    """Maps an actor's action columns onto an environment's by device name.
+
+    A fleet may lack a device the actor was trained with (its column is dropped) or have one it was not (that
+    device gets the neutral action 0: no optional use, the least heating, only the due flexible load).
+
+    Args:
+        actor: the actor writing ``("agents", "action")`` with the columns ``actor_names``.
+        actor_names: the actor's action names.
+        env_names: the environment's action names.
+    """
+
+    def __init__(self, actor, actor_names: tuple[str, ...], env_names: tuple[str, ...]):
+        super().__init__()
+        self.actor = actor
+        self.in_keys, self.out_keys = list(actor.in_keys), [ACTION]
+        self.columns = [actor_names.index(n) if n in actor_names else -1 for n in env_names]
+
+    def forward(self, tensordict):
+        action = self.actor(tensordict).get(ACTION)
+        parts = [action[..., c] if c >= 0 else torch.zeros_like(action[..., 0]) for c in self.columns]
+        tensordict.set(ACTION, torch.stack(parts, -1))
+        return tensordict
+
+
 class HomeController:
     """The policy of one home: local observation in, its action (or day plan) out.
 
@@ -104,16 +132,29 @@ class HomeController:
 
     @classmethod
     def load(cls, path: str | os.PathLike, device="cpu") -> HomeController:
-        blob = torch.load(path, map_location=device, weights_only=True)
-        if blob.get("format") not in (1, FORMAT_VERSION):
-            raise ValueError(f"{path}: not a local_flex actor file (format {blob.get('format')!r})")
+        try:
+            blob = torch.load(path, map_location=device, weights_only=True)
+        except FileNotFoundError:
+            raise FileNotFoundError(f"actor file {os.fspath(path)!r} does not exist") from None
+        except Exception as err:  # truncated or not a torch file at all: one line naming the file
+            raise ValueError(f"actor file {os.fspath(path)!r} cannot be read as a local_flex actor ({err})") from None
+        if not isinstance(blob, dict) or blob.get("format") not in (1, FORMAT_VERSION) or "spec" not in blob:
+            found = blob.get("format") if isinstance(blob, dict) else type(blob).__name__
+            raise ValueError(f"actor file {os.fspath(path)!r} is not a local_flex actor file (format {found!r})")
         raw = dict(blob["spec"])
         raw.update({k: tuple(raw[k]) for k in ("hidden", "forecast", "local")})
         raw["actions"] = tuple(tuple(a) for a in raw.get("actions", PAPER_ACTIONS))
+        raw["information"] = tuple(tuple(a) for a in raw.get("information", (("kind", "perfect"),)))
         spec = ActorSpec(**raw)
         actor = build_actor_from_spec(spec).to(device)
         actor.load_state_dict(blob["state_dict"])
         return cls(actor, spec)
+
+    def policy_for(self, action_names: tuple[str, ...]):
+        """The batched policy for an environment whose action columns are ``action_names`` (mapped by name)."""
+        if tuple(action_names) == self.spec.action_names:
+            return self.actor
+        return ActionsByName(self.actor, self.spec.action_names, tuple(action_names))
 
     @torch.no_grad()
     def act(self, forecast: torch.Tensor, local: torch.Tensor) -> torch.Tensor:

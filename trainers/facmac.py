@@ -24,7 +24,6 @@ from local_flex.evaluation.policies import PlanPolicy
 from local_flex.execution import ActorSpec, save_actor
 from local_flex.io import atomic_write_bytes, atomic_write_json
 from local_flex.modules.exploration import GaussianExploration
-from local_flex.scenario.sources import DataConfig, load_splits
 from local_flex.training.builders import (
     AlgoConfig,
     ModelConfig,
@@ -39,11 +38,12 @@ from local_flex.training.replay import DemoMixReplay
 from local_flex.training.setup import (
     EvaluationContext,
     baseline_rewards,
+    demonstration_days,
     demonstration_plans,
     fleet_days,
+    job_dataset,
     observation_config,
     progress_postfix,
-    system_params,
     transitions,
 )
 
@@ -74,11 +74,11 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     # magnitude; flushing them to zero changes no result that matters.
     torch.set_flush_denormal(True)
     torch.manual_seed(cfg.seed)
-    params = system_params(OmegaConf.to_container(cfg.system, resolve=True), cfg.n_homes)
     observation = observation_config(OmegaConf.to_container(cfg.observation, resolve=True))
     model, algo = ModelConfig.from_dict(cfg.model), AlgoConfig.from_dict(cfg.algo)
     optim = OptimConfig.from_dict(cfg.optim)
-    train_days, eval_days = load_splits(DataConfig.from_dict(cfg.data), params, cfg.seed)
+    dataset = job_dataset(cfg)
+    params, train_days, eval_days = dataset.params, dataset.train, dataset.evaluation
     steps = 1 if cfg.mode == "day_ahead" else params.n_steps
 
     # Environment: random training days; reward as savings per home against the comfort-matched baseline.
@@ -93,15 +93,17 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     )
     explore = TensorDictSequential(actor, noise)
 
-    # Demonstrations: the optimum of the first training days, replayed through the same env. Large fleets use fewer
-    # days (a bounded number of home-days), as they do for batches, so the cost per update stays bounded.
+    # Demonstrations: the optimum of training days drawn across the whole training set (seeded, spread over its
+    # months), replayed through the same env. Large fleets use fewer days (a bounded number of home-days), as they
+    # do for batches, so the cost per update stays bounded.
     demos = None
     n_demo_days = fleet_days(params.n_homes, cfg.replay.demo_days, cfg.replay.demo_home_days, cfg.replay.min_days)
     batch_days = fleet_days(params.n_homes, cfg.replay.batch_days, cfg.replay.batch_home_days, cfg.replay.min_days)
     if cfg.replay.demo_days > 0:
-        demo_days = train_days[:n_demo_days]
+        chosen = demonstration_days(train_days, n_demo_days, cfg.seed)
+        demo_days = train_days[chosen]
         plans = demonstration_plans(demo_days, params, cache_dir=cfg.cache_dir)
-        demo_baseline = None if baseline is None else baseline[:n_demo_days]
+        demo_baseline = None if baseline is None else baseline[chosen]
         _, demo_env = make_env(
             demo_days, params, cfg, observation, demo_baseline, demo_days.batch_size[0], "sequential"
         )
@@ -114,7 +116,9 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         seed=cfg.seed + 2,
         device=cfg.device,
     )
-    evaluation = EvaluationContext.build(eval_days, params, cfg.mode, observation, with_optimum=True, device=cfg.device)
+    evaluation = EvaluationContext.build(
+        eval_days, params, cfg.mode, observation, with_optimum=True, currency=dataset.currency, device=cfg.device
+    )
 
     first, elapsed_before, history = 0, 0.0, []
     checkpoint = latest_checkpoint(run_dir / "checkpoints") if cfg.resume else None
@@ -194,6 +198,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         forecast=obs.channels,
         local=obs.local_names,
         actions=tuple(zip(base_env.action_names, base_env.model.action_low, base_env.model.action_high)),
+        information=tuple(OmegaConf.to_container(cfg.forecast, resolve=True).items()),
     )
     save_actor(run_dir / "actor.pt", actor, spec)
     results = {

@@ -18,13 +18,12 @@ from tqdm import tqdm
 
 from local_flex.envs import FlexEnv, ObservationConfig
 from local_flex.io import atomic_torch_save, atomic_write_bytes, atomic_write_json
-from local_flex.scenario.sources import DataConfig, load_splits
 from local_flex.system import compile_system
 from local_flex.tabular import QTables, TabularPolicy
 from local_flex.tabular.learn import OptimumLevels, QLearningConfig, run_day
 from local_flex.tabular.policy import N_COST_BINS, STATE_FEATURE
 from local_flex.training.logger import MetricLogger
-from local_flex.training.setup import EvaluationContext, fleet_days, progress_postfix, system_params
+from local_flex.training.setup import EvaluationContext, demonstration_days, fleet_days, job_dataset, progress_postfix
 
 log = logging.getLogger(__name__)
 OBSERVATION = ObservationConfig(forecast=("grid_cost",), local=(STATE_FEATURE,))
@@ -37,18 +36,18 @@ def tables_meta(cfg: DictConfig) -> dict:
 def train(cfg: DictConfig, run_dir: Path) -> dict:
     start = time.perf_counter()
     torch.manual_seed(cfg.seed)
-    params = system_params(OmegaConf.to_container(cfg.system, resolve=True), cfg.n_homes)
     config = QLearningConfig(**OmegaConf.to_container(cfg.qlearning, resolve=True))
     if cfg.cost_bins != N_COST_BINS:
         raise ValueError(f"cost_bins = {cfg.cost_bins!r}: only {N_COST_BINS} bins are implemented")
-    train_days, eval_days = load_splits(DataConfig.from_dict(cfg.data), params, cfg.seed)
+    dataset = job_dataset(cfg)
+    params, train_days, eval_days = dataset.params, dataset.train, dataset.evaluation
 
     optimum = None
     if config.method in ("oiq", "omq"):
         from local_flex.optim.solve import solve_days  # the optimisations are part of these methods' training cost
 
         n_days = fleet_days(params.n_homes, cfg.optimum_days, cfg.optimum_home_days, cfg.min_days)
-        train_days = train_days[:n_days]
+        train_days = train_days[demonstration_days(train_days, n_days, cfg.seed)]
         solution = solve_days(train_days, params)
         optimum = OptimumLevels(compile_system(params), solution.get(("trajectory", "homes")), config.n_levels)
     env = FlexEnv(
@@ -70,7 +69,9 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         generator=torch.Generator().manual_seed(cfg.seed + 1),
     ).to(cfg.device)
 
-    evaluation = EvaluationContext.build(eval_days, params, "hourly", OBSERVATION, with_optimum=True, device=cfg.device)
+    evaluation = EvaluationContext.build(
+        eval_days, params, "hourly", OBSERVATION, with_optimum=True, currency=dataset.currency, device=cfg.device
+    )
     logger = MetricLogger(run_dir)
     history = []
     report = None

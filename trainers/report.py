@@ -18,14 +18,13 @@ import pandas as pd
 import torch
 from omegaconf import OmegaConf
 
-from local_flex.envs import ObservationConfig
-from local_flex.evaluation import BaselinePolicy, run_policy
+from local_flex.evaluation import BaselinePolicy
 from local_flex.evaluation import figures as figs
 from local_flex.evaluation.results import RESULTS_NAME, load_runs, markdown_table, summarise
 from local_flex.execution import HomeController
 from local_flex.io import atomic_write_bytes, atomic_write_json
-from local_flex.scenario.sources import DataConfig, load_splits
-from local_flex.training.setup import system_params
+from local_flex.system import compile_system
+from local_flex.training.setup import job_dataset
 
 METHOD_ORDER = ["facmac", "omq", "oiq", "iql", "maddpg", "iddpg"]
 
@@ -34,28 +33,20 @@ def example_day_traces(run_dir: Path, day: int = 0):
     """The trained actor of ``run_dir`` and the inflexible baseline on one held-out day of that run."""
     # results.json (not config.yaml) carries the run's resolved config for every way a run is launched.
     cfg = OmegaConf.create(json.loads((run_dir / RESULTS_NAME).read_text())["config"])
-    params = system_params(OmegaConf.to_container(cfg.system, resolve=True), cfg.n_homes)
-    _, eval_days = load_splits(DataConfig.from_dict(cfg.data), params, cfg.seed)
-    days = eval_days[day : day + 1]
+    dataset = job_dataset(cfg)
+    params, days = dataset.params, dataset.evaluation[day : day + 1]
     controller = HomeController.load(run_dir / "actor.pt")
-    observation: ObservationConfig = controller.spec.observation()
-    traces = {}
-    homes = params.home_tensors()
-    for name, policy, mode, obs in (
-        ("inflexible baseline", BaselinePolicy(params, "inflexible"), "hourly", None),
-        ("FACMAC (coordinated)", controller.actor, controller.spec.mode, observation),
-    ):
-        traj = run_policy(days, params, policy, mode=mode, observation=obs, trajectory=True)["trajectory", "homes"][0]
-        delta = traj["ev_delta_kwh"]
-        e_ev = torch.cat(
-            [homes["e_initial_kwh"].unsqueeze(-1), homes["e_initial_kwh"].unsqueeze(-1) + delta.cumsum(-1)], -1
-        )
-        traces[name] = {
-            "consumption_kwh": (traj["consumption_kwh"] + traj["heat_kwh"]).numpy(),
-            "e_ev_kwh": e_ev.numpy(),
-        }
-    price = days["price_gbp_per_kwh"][0].numpy()
-    carbon = days["carbon_g_per_kwh"][0].numpy() * params.grid.scc_gbp_per_tco2 * 1e-6
+    policies = {
+        "inflexible baseline": (BaselinePolicy(params, "inflexible"), "hourly", None),
+        "FACMAC (coordinated)": (
+            controller.policy_for(compile_system(params).action_names),
+            controller.spec.mode,
+            controller.spec.observation(),
+        ),
+    }
+    traces = figs.day_traces(days, params, policies)
+    price = days["price_gbp_per_kwh"][0].double().numpy()
+    carbon = days["carbon_g_per_kwh"][0].double().numpy() * params.grid.scc_gbp_per_tco2 * 1e-6
     return traces, price + carbon, price, carbon, params.dt_h
 
 

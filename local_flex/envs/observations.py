@@ -1,10 +1,12 @@
 """Local observations of each home and the global state for a mixer.
 
-A home observes the public grid-cost (and weather) forecast plus its own series and state, never another
-home's. Features are named; the configuration picks them (:class:`ObservationConfig`). Every feature is scaled by a
-fixed documented constant (docs/environment.md), never by statistics of the data, so that a policy trained on
-one scenario reads another the same way. A feature of a device that no home of the fleet has reads as zeros, so
-an actor's observation layout does not depend on the fleet.
+A home observes the public grid-cost (and weather) forecast plus its own series and state, never another home's. The
+series are what the homes are told before the day (the scenario's ``forecast`` part,
+:mod:`local_flex.scenario.forecasts`; without one, the day itself: perfect information). Features are named; the
+configuration picks them (:class:`ObservationConfig`). Every feature is scaled by a fixed documented constant
+(docs/environment.md), never by statistics of the data, so that a policy trained on one scenario reads another the
+same way. A feature of a device that no home of the fleet has reads as zeros, so an actor's observation layout does
+not depend on the fleet.
 
 - ``forecast``: per-step series over a horizon, ``[B, n, C, H]``; in hourly mode the window starts at the
   current step and is zero-padded past the end of the day; in day-ahead mode it is the whole day.
@@ -33,16 +35,17 @@ _POWER_SCALE = 1.0  # kW (energies per step are divided by dt_h first)
 _DRIVING_SCALE = 5.0  # kW
 
 
+# Every series is read from what the homes are told (DayTables.observed: the forecast, or the day itself).
 def _system(tables: DayTables, column: int, scale: float) -> torch.Tensor:
-    return (tables.system[..., column] / scale).unsqueeze(1)
+    return (tables.observed_system[..., column] / scale).unsqueeze(1)
 
 
 def _scenario(tables: DayTables, key: str, scale: float, offset: float = 0.0) -> torch.Tensor:
-    return ((tables.scenario[key] - offset) / scale).unsqueeze(1)
+    return ((tables.observed[key] - offset) / scale).unsqueeze(1)
 
 
 def _home(tables: DayTables, key: str, scale: float, dt_h: float) -> torch.Tensor:
-    return tables.scenario[schema.HOMES][key].to(tables.dtype) / (scale * dt_h)
+    return tables.observed[schema.HOMES][key].to(tables.dtype) / (scale * dt_h)
 
 
 def _required(tables: DayTables, dt_h: float) -> torch.Tensor:
@@ -69,9 +72,9 @@ HOURLY_LOCAL_FEATURES = SYSTEM_HOURLY_FEATURES + tuple(_DEVICE_HOURLY)
 
 # Day-ahead local scalars: name -> (owning device or None, function of the tables giving [days, n]).
 _DAY_SERIES = {
-    "demand_day": (None, lambda tb: tb.scenario[schema.HOMES][schema.DEMAND].sum(-1) / 10.0),
-    "driving_day": ("ev", lambda tb: tb.scenario[schema.HOMES][schema.EV_DRIVING].sum(-1) / 10.0),
-    "pv_day": (None, lambda tb: tb.scenario[schema.HOMES][schema.PV].sum(-1) / 3.0),
+    "demand_day": (None, lambda tb: tb.observed[schema.HOMES][schema.DEMAND].sum(-1) / 10.0),
+    "driving_day": ("ev", lambda tb: tb.observed[schema.HOMES][schema.EV_DRIVING].sum(-1) / 10.0),
+    "pv_day": (None, lambda tb: tb.observed[schema.HOMES][schema.PV].sum(-1) / 3.0),
     "pv_peak": (None, lambda tb: tb.constants["p_peak_kwp"].expand(tb.n_days, -1) / 2.5),
 }
 _DEVICE_DAY = {name: dev for dev in DEVICE_TYPES for name in dev.day_features()}
@@ -176,7 +179,7 @@ class ObservationBuilder:
         self._private_windows = stacked(private)
         # Today's grid cost at this step within the day's range (0 = cheapest hour, 1 = dearest): day-ahead prices
         # are public, so a home knows where the current hour stands. Padded with one step past the end of the day.
-        c_grid = tables.system[..., 2]
+        c_grid = tables.observed_system[..., 2]
         low, high = c_grid.amin(-1, keepdim=True), c_grid.amax(-1, keepdim=True)
         position = torch.where(high > low, (c_grid - low) / (high - low).clamp(min=1e-12), torch.zeros_like(c_grid))
         self._cost_position = torch.cat([position, position[:, -1:]], -1).flatten()

@@ -1,4 +1,5 @@
-"""Evaluate a policy on a scenario against both baselines and (when asked) the omniscient optimum."""
+"""Evaluate a policy on a scenario against both baselines, the omniscient optimum and the forecast-informed
+centralised reference (docs/training.md "Evaluation")."""
 
 from __future__ import annotations
 
@@ -9,9 +10,11 @@ from tensordict import TensorDictBase
 
 from local_flex.envs.observations import ObservationConfig
 from local_flex.evaluation.metrics import CostSummary, EvaluationReport
-from local_flex.evaluation.policies import BaselinePolicy
+from local_flex.evaluation.policies import BaselinePolicy, DecisionPolicy, PlanPolicy
 from local_flex.evaluation.rollout import run_policy
+from local_flex.scenario import schema
 from local_flex.scenario.params import SystemParams
+from local_flex.system import compile_system
 
 
 def baseline_summaries(
@@ -21,8 +24,13 @@ def baseline_summaries(
     out = []
     for kind in ("inflexible", "comfort_matched"):
         days = run_policy(scenario, params, BaselinePolicy(params, kind).to(device), dtype=dtype, device=device)
-        out.append(CostSummary.from_days(days, params.n_homes))
+        out.append(CostSummary.from_days(days, params.n_homes, dates_of(scenario)))
     return out[0], out[1]
+
+
+def dates_of(scenario: TensorDictBase) -> list[int] | None:
+    """The days' ``date`` values (YYYYMMDD), or ``None`` for a scenario without dates."""
+    return scenario.get(schema.DATE).tolist() if schema.DATE in scenario.keys() else None
 
 
 def optimum_summary(scenario: TensorDictBase, params: SystemParams, **solve_kwargs) -> CostSummary:
@@ -35,7 +43,38 @@ def optimum_summary(scenario: TensorDictBase, params: SystemParams, **solve_kwar
     """
     from local_flex.optim.solve import solve_days  # imported on use: cvxpy is only needed here
 
-    return CostSummary.from_days(solve_days(scenario, params, **solve_kwargs), params.n_homes)
+    return CostSummary.from_days(solve_days(scenario, params, **solve_kwargs), params.n_homes, dates_of(scenario))
+
+
+def forecast_informed_days(scenario: TensorDictBase, params: SystemParams, **solve_kwargs):
+    """The forecast-informed centralised reference on every day of ``scenario``: the optimum of what the homes are
+    told (the scenario's forecast), executed on the actual day.
+
+    The optimum of the forecast day is replayed through the hourly environment of that forecast day; the actions
+    it takes there (its positions in each device's feasible window) form the day's plan, which the day-ahead
+    environment then applies to the actual day through the same action translation. So the plan stays feasible
+    whatever the forecast error, and its cost is what a central planner with the homes' information would get.
+    With perfect information (no forecast) it is the optimum itself.
+
+    Returns:
+        :func:`~local_flex.evaluation.rollout.run_policy`'s output on the actual days (float64).
+    """
+    from local_flex.optim.solve import solve_days
+    from local_flex.scenario.forecasts import forecast_scenario
+
+    told = forecast_scenario(scenario)
+    solution = solve_days(told, params, **solve_kwargs)
+    model = compile_system(params)
+    targets = {k: solution.get(("trajectory", "homes", k)) for k in model.primary_keys}
+    replayed = run_policy(told, params, DecisionPolicy(model, targets), dtype=torch.float64, trajectory=True)
+    plans = replayed.get(("trajectory", "homes", "action"))  # [days, n, T, A]
+    return run_policy(scenario, params, PlanPolicy(plans, "day_ahead"), mode="day_ahead", dtype=torch.float64)
+
+
+def forecast_informed_summary(scenario: TensorDictBase, params: SystemParams, **solve_kwargs) -> CostSummary:
+    """The costs of :func:`forecast_informed_days` over the days of ``scenario``."""
+    days = forecast_informed_days(scenario, params, **solve_kwargs)
+    return CostSummary.from_days(days, params.n_homes, dates_of(scenario))
 
 
 def evaluate_policy(
@@ -48,6 +87,8 @@ def evaluate_policy(
     optimum: CostSummary | str | None = "solve",
     optimum_options: dict | None = None,
     baselines: tuple[CostSummary, CostSummary] | None = None,
+    forecast_informed: CostSummary | None = None,
+    currency: str = "GBP",
     name: str = "method",
     dtype: torch.dtype = torch.float32,
     device="cpu",
@@ -66,15 +107,25 @@ def evaluate_policy(
         optimum_options: keyword options of :func:`~local_flex.optim.solve.solve_days` with ``"solve"``
             (``solver``, ``n_workers``, ...).
         baselines: precomputed ``(inflexible, comfort_matched)`` summaries on the same days.
+        forecast_informed: the forecast-informed reference's costs on the same days (:func:`forecast_informed_summary`).
+        currency: the currency of the money values (labels only).
         name: method name for the report.
         dtype: float dtype of the simulation.
         device: where to simulate.
     """
     days = run_policy(scenario, params, policy, mode=mode, observation=observation, dtype=dtype, device=device)
-    method = CostSummary.from_days(days, params.n_homes)
+    method = CostSummary.from_days(days, params.n_homes, dates_of(scenario))
     inflexible, comfort = baselines or baseline_summaries(scenario, params, dtype=dtype, device=device)
     if isinstance(optimum, str):
         if optimum != "solve":
             raise ValueError(f"optimum = {optimum!r}: give a CostSummary, 'solve' or None")
         optimum = optimum_summary(scenario, params, **(optimum_options or {}))
-    return EvaluationReport(method=method, baseline=inflexible, comfort_matched=comfort, optimum=optimum, name=name)
+    return EvaluationReport(
+        method=method,
+        baseline=inflexible,
+        comfort_matched=comfort,
+        optimum=optimum,
+        name=name,
+        forecast_informed=forecast_informed,
+        currency=currency,
+    )

@@ -66,6 +66,36 @@ def time_vs_homes(summary: pd.DataFrame, path: Path, fit_from: int = 10) -> tupl
     return _save(fig, path), exponents
 
 
+def day_traces(day, params, policies: dict) -> dict[str, dict[str, np.ndarray]]:
+    """One day of every policy: each home's consumption (household + heating) [kWh], EV energy over the day
+    [kWh] and indoor air temperature [degC].
+
+    Args:
+        day: a scenario of one day.
+        params: the system's parameters.
+        policies: name -> ``(policy, mode, observation)`` (``observation`` ``None`` for the baselines).
+    """
+    import torch
+
+    from local_flex.evaluation.rollout import run_policy
+
+    homes = params.home_tensors(torch.float64)
+    e0 = homes["e_initial_kwh"].unsqueeze(-1)
+    traces = {}
+    for name, (policy, mode, observation) in policies.items():
+        out = run_policy(day, params, policy, mode=mode, observation=observation, trajectory=True)
+        traj = out["trajectory", "homes"][0].double()
+        zeros = torch.zeros_like(traj["consumption_kwh"])
+        delta = traj.get("ev_delta_kwh", zeros)
+        heat = traj.get("heat_kwh", zeros)
+        traces[name] = {
+            "consumption_kwh": (traj["consumption_kwh"] + heat).numpy(),
+            "e_ev_kwh": torch.cat([e0, e0 + delta.cumsum(-1)], -1).numpy(),
+            "t_air_degc": traj.get("t_air_degc", torch.full_like(zeros, float("nan"))).numpy(),
+        }
+    return traces
+
+
 def example_day(
     traces: dict[str, dict[str, np.ndarray]],
     grid_cost: np.ndarray,
@@ -74,33 +104,48 @@ def example_day(
     dt_h: float,
     path: Path,
     home: int = 0,
+    comfort: tuple[np.ndarray, np.ndarray] | None = None,
+    currency: str = "GBP",
+    title: str | None = None,
 ) -> Path:
-    """(c) One day: the grid cost coefficient, one home's total consumption and its EV energy, per policy.
+    """One day: the price, one home's total consumption, its EV energy and its indoor temperature, per policy.
 
     Args:
-        traces: policy name -> ``{"consumption_kwh": [n, T], "e_ev_kwh": [n, T + 1]}`` (household plus heating).
-        grid_cost, price, carbon_cost: the day's series ``[T]`` [GBP/kWh].
+        traces: policy name -> :func:`day_traces` entry (``consumption_kwh`` ``[n, T]``, ``e_ev_kwh``
+            ``[n, T + 1]``, ``t_air_degc`` ``[n, T]``).
+        grid_cost, price, carbon_cost: the day's series ``[T]`` [currency/kWh].
         dt_h: step length.
         path: where to write the PNG.
         home: which home to show.
+        comfort: the home's nominal comfort band ``(lower, upper)`` ``[T]`` [degC], drawn shaded.
+        currency: the money unit of the axis.
+        title: the figure's title (e.g. the date).
     """
     hours = np.arange(len(grid_cost)) * dt_h
-    fig, axes = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    fig, axes = plt.subplots(4, 1, figsize=(7, 9.5), sharex=True)
     axes[0].step(hours, price, where="post", label="import price")
     axes[0].step(hours, carbon_cost, where="post", label="carbon x SCC")
     axes[0].step(hours, grid_cost, where="post", color="k", label="grid cost coefficient C_g")
-    axes[0].set_ylabel("GBP / kWh")
+    axes[0].set_ylabel(f"{currency} / kWh")
     axes[0].legend(fontsize=8)
     for name, trace in traces.items():
         axes[1].step(hours, trace["consumption_kwh"][home] / dt_h, where="post", label=name)
         e = trace["e_ev_kwh"][home]
         axes[2].plot(np.arange(len(e)) * dt_h, e, marker=".", label=name)
+        axes[3].step(hours, trace["t_air_degc"][home], where="post", label=name)
+    if comfort is not None:
+        lower, upper = comfort
+        axes[3].fill_between(hours, lower, upper, step="post", color="tab:green", alpha=0.12, label="comfort band")
     axes[1].set_ylabel(f"home {home}: consumption\n(household + heating) [kW]")
     axes[2].set_ylabel(f"home {home}: EV energy [kWh]")
-    axes[2].set_xlabel("hour of the day")
+    axes[3].set_ylabel(f"home {home}: indoor air [degC]")
+    axes[3].set_xlabel("hour of the day")
     for ax in axes:
         ax.grid(True, alpha=0.3)
     axes[1].legend(fontsize=8)
+    axes[3].legend(fontsize=7)
+    if title:
+        fig.suptitle(title)
     return _save(fig, path)
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import torch
 from tensordict import TensorDictBase
 
 from local_flex.evaluation.rollout import COST_KEYS
@@ -26,28 +27,78 @@ BREAKDOWN = {
 
 @dataclass(frozen=True)
 class CostSummary:
-    """Cost terms of a method summed over the evaluation days [GBP], for ``n_homes`` homes and ``n_days`` days."""
+    """Cost terms of a method summed over the evaluation days [GBP, or the run's currency], for ``n_homes`` homes
+    and ``n_days`` days, with the comfort violation and the per-day totals (for month-by-month tables).
+
+    Attributes:
+        n_homes: fleet size.
+        n_days: evaluation days.
+        terms_gbp: each cost term summed over the days (``COST_KEYS``).
+        heat_conflicts: (day, home, step) triples where the least heating exceeded the most.
+        comfort_violation_kh: air temperature outside the nominal comfort band, summed over homes and steps [K h].
+        day_total_gbp: the total cost of each day.
+        day_comfort_kh: the comfort violation of each day [K h].
+        dates: each day's date (YYYYMMDD; 0 where unknown).
+    """
 
     n_homes: int
     n_days: int
     terms_gbp: dict[str, float]
     heat_conflicts: int = 0
+    comfort_violation_kh: float = 0.0
+    day_total_gbp: tuple[float, ...] = ()
+    day_comfort_kh: tuple[float, ...] = ()
+    dates: tuple[int, ...] = ()
 
     @classmethod
-    def from_days(cls, days: TensorDictBase, n_homes: int) -> CostSummary:
-        """From the per-day output of :func:`~local_flex.evaluation.rollout.run_policy` (or the optimiser)."""
+    def from_days(cls, days: TensorDictBase, n_homes: int, dates=None) -> CostSummary:
+        """From the per-day output of :func:`~local_flex.evaluation.rollout.run_policy` (or the optimiser);
+        ``dates``: the days' ``date`` values (default: none known)."""
         terms = {k: float(days.get(k).double().sum()) for k in COST_KEYS}
-        conflicts = int(days.get("heat_conflicts").sum()) if "heat_conflicts" in days.keys() else 0
-        return cls(n_homes=n_homes, n_days=days.batch_size[0], terms_gbp=terms, heat_conflicts=conflicts)
+        keys = days.keys()
+        conflicts = int(days.get("heat_conflicts").sum()) if "heat_conflicts" in keys else 0
+        n_days = int(days.batch_size[0])
+        comfort = days.get("comfort_violation_kh").double() if "comfort_violation_kh" in keys else None
+        comfort = comfort if comfort is not None else torch.zeros(n_days, dtype=torch.float64)
+        return cls(
+            n_homes=n_homes,
+            n_days=n_days,
+            terms_gbp=terms,
+            heat_conflicts=conflicts,
+            comfort_violation_kh=float(comfort.sum()),
+            day_total_gbp=tuple(days.get("total_gbp").double().tolist()),
+            day_comfort_kh=tuple(comfort.tolist()),
+            dates=tuple(int(d) for d in dates) if dates is not None else (0,) * n_days,
+        )
 
     def per_home_month(self, key: str = "total_gbp") -> float:
         return self.terms_gbp[key] / (self.n_homes * self.n_days) * MONTH_DAYS
 
+    @property
+    def comfort_kh_per_home_month(self) -> float:
+        """Comfort violation per home per month [K h]."""
+        return self.comfort_violation_kh / (self.n_homes * self.n_days) * MONTH_DAYS
+
+    def select(self, index: list[int]) -> CostSummary:
+        """The summary of some of the days (totals and comfort only: the split into terms is not kept per day)."""
+        total = sum(self.day_total_gbp[i] for i in index)
+        comfort = sum(self.day_comfort_kh[i] for i in index)
+        return CostSummary(
+            n_homes=self.n_homes,
+            n_days=len(index),
+            terms_gbp={"total_gbp": total},
+            comfort_violation_kh=comfort,
+            day_total_gbp=tuple(self.day_total_gbp[i] for i in index),
+            day_comfort_kh=tuple(self.day_comfort_kh[i] for i in index),
+            dates=tuple(self.dates[i] for i in index),
+        )
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "total_gbp": self.terms_gbp,
-            "gbp_per_home_month": {k: self.per_home_month(k) for k in COST_KEYS},
+            "gbp_per_home_month": {k: self.per_home_month(k) for k in self.terms_gbp},
             "heat_conflicts": self.heat_conflicts,
+            "comfort_violation_kh_per_home_month": self.comfort_kh_per_home_month,
         }
 
 
@@ -61,9 +112,30 @@ def savings_per_home_month(baseline: CostSummary, method: CostSummary, key: str 
     return baseline.per_home_month(key) - method.per_home_month(key)
 
 
+def _fraction(reference: CostSummary, of: CostSummary, best: CostSummary | None) -> float | None:
+    if best is None:
+        return None
+    bound = savings_per_home_month(reference, best)
+    if bound <= 0:
+        return None
+    return savings_per_home_month(reference, of) / bound
+
+
 @dataclass(frozen=True)
 class EvaluationReport:
-    """A method's costs against the inflexible and comfort-matched baselines (and the optimum when given)."""
+    """A method's costs against the inflexible and comfort-matched baselines, the perfect-information optimum and the
+    forecast-informed centralised reference (each when given), in the run's currency.
+
+    Attributes:
+        method: the method's costs.
+        baseline: the inflexible baseline's.
+        comfort_matched: the comfort-matched baseline's.
+        optimum: the omniscient optimum's (perfect information: the upper bound).
+        forecast_informed: the optimum solved on the forecast and executed on the actual days.
+        name: the method's label (with its information and demonstration settings, e.g. ``facmac+demos``).
+        currency: the currency of every money value.
+        extra: more entries for ``to_dict``.
+    """
 
     method: CostSummary
     baseline: CostSummary
@@ -71,6 +143,8 @@ class EvaluationReport:
     optimum: CostSummary | None = None
     name: str = "method"
     extra: dict[str, Any] = field(default_factory=dict)
+    forecast_informed: CostSummary | None = None
+    currency: str = "GBP"
 
     def savings(self, reference: CostSummary | None = None, of: CostSummary | None = None) -> dict[str, float]:
         """Savings of ``of`` (default: the method) against ``reference`` (default: the inflexible baseline)."""
@@ -85,25 +159,49 @@ class EvaluationReport:
         of = of or self.method
         return 100.0 * (reference.terms_gbp["total_gbp"] - of.terms_gbp["total_gbp"]) / reference.terms_gbp["total_gbp"]
 
-    def fraction_of_optimum(self, reference: CostSummary | None = None) -> float | None:
-        """Method's savings / optimum's savings, both against ``reference`` (default: the inflexible baseline)."""
-        if self.optimum is None:
-            return None
-        reference = reference or self.baseline
-        best = savings_per_home_month(reference, self.optimum)
-        if best <= 0:
-            return None
-        return savings_per_home_month(reference, self.method) / best
+    def fraction_of_optimum(self, reference: CostSummary | None = None, of: CostSummary | None = None) -> float | None:
+        """Savings of ``of`` (default: the method) / the optimum's, both against ``reference`` (default: the
+        inflexible baseline)."""
+        return _fraction(reference or self.baseline, of or self.method, self.optimum)
+
+    def by_month(self) -> list[dict[str, Any]]:
+        """Savings and fractions of the optimum per (year, month) of the evaluation days (needs the optimum)."""
+        months: dict[int, list[int]] = {}
+        for i, code in enumerate(self.method.dates):
+            months.setdefault(code // 100, []).append(i)
+        rows = []
+        for month, index in sorted(months.items()):
+            base, method = self.baseline.select(index), self.method.select(index)
+            optimum = self.optimum.select(index) if self.optimum is not None else None
+            rows.append(
+                {
+                    "month": f"{month // 100:04d}-{month % 100:02d}" if month else "-",
+                    "days": len(index),
+                    "savings_per_home_month": savings_per_home_month(base, method),
+                    "optimum_savings_per_home_month": (
+                        savings_per_home_month(base, optimum) if optimum is not None else None
+                    ),
+                    "fraction_of_optimum": _fraction(base, method, optimum),
+                    "comfort_violation_kh_per_home_month": method.comfort_kh_per_home_month,
+                }
+            )
+        return rows
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
             "name": self.name,
+            "currency": self.currency,
             "n_homes": self.method.n_homes,
             "n_days": self.method.n_days,
             "savings_gbp_per_home_month": self.savings(),
             "savings_pct_of_baseline": self.percent_of_baseline(),
             "savings_vs_comfort_matched_gbp_per_home_month": self.savings(self.comfort_matched),
             "savings_pct_of_comfort_matched": self.percent_of_baseline(self.comfort_matched),
+            "comfort_violation_kh_per_home_month": {
+                "method": self.method.comfort_kh_per_home_month,
+                "baseline_inflexible": self.baseline.comfort_kh_per_home_month,
+                "baseline_comfort_matched": self.comfort_matched.comfort_kh_per_home_month,
+            },
             "costs": {
                 "method": self.method.to_dict(),
                 "baseline_inflexible": self.baseline.to_dict(),
@@ -116,28 +214,50 @@ class EvaluationReport:
             out["optimum_savings_pct_of_baseline"] = self.percent_of_baseline(of=self.optimum)
             out["fraction_of_optimum"] = self.fraction_of_optimum()
             out["fraction_of_optimum_vs_comfort_matched"] = self.fraction_of_optimum(self.comfort_matched)
+            out["comfort_violation_kh_per_home_month"]["optimum"] = self.optimum.comfort_kh_per_home_month
+            out["by_month"] = self.by_month()
+        if self.forecast_informed is not None:
+            out["costs"]["forecast_informed"] = self.forecast_informed.to_dict()
+            out["forecast_informed_savings_gbp_per_home_month"] = self.savings(of=self.forecast_informed)
+            out["forecast_informed_fraction_of_optimum"] = self.fraction_of_optimum(of=self.forecast_informed)
+            comfort = self.forecast_informed.comfort_kh_per_home_month
+            out["comfort_violation_kh_per_home_month"]["forecast_informed"] = comfort
         out.update(self.extra)
         return out
 
     def table(self) -> str:
-        """A short human-readable table (GBP per home per month)."""
-        rows = [
-            ("method", self.method),
-            ("baseline (inflexible)", self.baseline),
-            ("baseline (comfort-matched)", self.comfort_matched),
-        ]
+        """A human-readable table: costs and savings per home per month in the run's currency, the comfort
+        violation in K h per home per month; one row per policy (the method's row is left out where it is a
+        baseline)."""
+        rows = []
+        if self.method is not self.comfort_matched and self.method is not self.baseline:
+            rows.append((self.name, self.method))
+        rows += [("baseline: inflexible", self.baseline), ("baseline: comfort-matched", self.comfort_matched)]
+        if self.forecast_informed is not None:
+            rows.append(("optimum on the forecast", self.forecast_informed))
         if self.optimum is not None:
-            rows.append(("optimum", self.optimum))
-        lines = [f"{'':28s} {'cost':>9s} {'bill':>8s} {'emiss.':>8s} {'battery':>8s} {'distr.':>8s} {'saving':>8s}"]
+            rows.append(("optimum (perfect information)", self.optimum))
+        cur = self.currency
+        unit = f"[{cur}/home/month]"
+        width = max(30, max(len(label) for label, _ in rows) + 1)
+        head = ["cost", "bill", "emiss.", "battery", "distr.", "saving"]
+        lines = [f"{unit:<{width}s}" + "".join(f"{h:>9s}" for h in head) + f"{'comfort [K h/home/month]':>26s}"]
+        if self.optimum is not None:
+            lines[0] += f"{'of optimum':>12s}"
         for label, summary in rows:
             values = [
                 summary.per_home_month(k)
                 for k in ("total_gbp", "bill_gbp", "emissions_gbp", "storage_gbp", "distribution_gbp")
             ]
-            saving = savings_per_home_month(self.baseline, summary)
-            lines.append(f"{label:28s} " + " ".join(f"{v:8.2f}" for v in values).rjust(44) + f" {saving:8.2f}")
+            values.append(savings_per_home_month(self.baseline, summary))
+            line = f"{label:<{width}s}" + "".join(f"{v:9.2f}" for v in values)
+            line += f"{summary.comfort_kh_per_home_month:26.2f}"
+            if self.optimum is not None:
+                fraction = self.fraction_of_optimum(of=summary)
+                line += f"{100 * fraction:11.1f}%" if fraction is not None else f"{'-':>12s}"
+            lines.append(line)
         lines.append(
-            f"savings: {self.savings()['total']:.2f} GBP/home/month = {self.percent_of_baseline():.2f} % "
+            f"{self.name}: saves {self.savings()['total']:.2f} {cur}/home/month = {self.percent_of_baseline():.2f} % "
             f"of the inflexible baseline; {self.savings(self.comfort_matched)['total']:.2f} vs comfort-matched"
         )
         fraction = self.fraction_of_optimum()

@@ -41,10 +41,12 @@ def run_policy(
         trajectory: also return every step's decisions and costs.
 
     Returns:
-        A TensorDict ``[days]`` with the day's system cost terms (``COST_KEYS``), ``heat_conflicts`` (count), and
+        A TensorDict ``[days]`` with the day's system cost terms (``COST_KEYS``), ``heat_conflicts`` (count),
+        ``comfort_violation_kh`` (summed over homes and steps), and
         under ``"homes"`` ``[days, n]`` the per-home day totals of distribution and storage costs and net import;
         with ``trajectory=True`` also ``"trajectory"``: ``("homes", k)`` ``[days, n, T]`` for every per-home
-        info key and ``k`` ``[days, T]`` for every system info key.
+        info key, ``("homes", "action")`` ``[days, n, T, A]`` (the actions taken) and ``k`` ``[days, T]`` for every
+        system info key.
     """
     chunks = []
     n_days = scenario.batch_size[0]
@@ -57,13 +59,14 @@ def run_policy(
 
 def _run_chunk(env: FlexEnv, policy, trajectory: bool) -> TensorDict:
     steps = 1 if env.mode == "day_ahead" else env.n_steps
-    homes_info, system_info = [], []
+    homes_info, system_info, actions = [], [], []
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         td = env.reset()
         for _ in range(steps):
             td = env.step(policy(td))
             homes_info.append(td.get(("next", "agents", "info")))
             system_info.append(td.get(("next", "info")))
+            actions.append(td.get(("agents", "action")))
             td = step_mdp(td)
     time_dim = -1
     if env.mode == "day_ahead":
@@ -78,6 +81,10 @@ def _run_chunk(env: FlexEnv, policy, trajectory: bool) -> TensorDict:
     day["total_gbp"] = day["grid_gbp"] + day["distribution_gbp"] + day["storage_gbp"]
     conflicts = homes_t.get("heat_conflict")
     day["heat_conflicts"] = conflicts.sum((-1, -2)) if conflicts is not None else torch.zeros(b, dtype=torch.int64)
+    comfort = homes_t.get("comfort_violation_kh")
+    day["comfort_violation_kh"] = (
+        comfort.sum((-1, -2)) if comfort is not None else torch.zeros(b, dtype=env.float_dtype)
+    )
     day["homes"] = TensorDict(
         {k: homes_t[k].sum(time_dim) for k in ("distribution_gbp", "storage_gbp", "p_net_kwh")},
         batch_size=(b, n),
@@ -85,6 +92,8 @@ def _run_chunk(env: FlexEnv, policy, trajectory: bool) -> TensorDict:
     out = TensorDict(day, batch_size=(b,))
     if trajectory:
         traj = dict(system_t)
+        # The actions taken: the plan [B, n, T, A] (day-ahead) or each step's action stacked over the day.
+        homes_t["action"] = actions[0] if env.mode == "day_ahead" else torch.stack(actions, 2)
         traj["homes"] = TensorDict(homes_t, batch_size=(b, n))
         out["trajectory"] = TensorDict(traj, batch_size=(b,))
     return out

@@ -319,6 +319,7 @@ def realise_days(tables: DayTables, primaries: dict[str, torch.Tensor]) -> Tenso
     """
     model: SystemModel = tables.model
     c = tables.constants
+    f64 = tables.dtype
     n_days, n, n_steps = tables.n_days, tables.n_homes, tables.n_steps
     days = torch.arange(n_days)
     state = model.initial_state(c, n_days)
@@ -349,6 +350,8 @@ def realise_days(tables: DayTables, primaries: dict[str, torch.Tensor]) -> Tenso
     day = {k: system_t[k].sum(-1) for k in COST_KEYS if k != "total_gbp"}
     day["total_gbp"] = day["grid_gbp"] + day["distribution_gbp"] + day["storage_gbp"]
     day["heat_conflicts"] = conflicts.sum((-1, -2))
+    comfort = homes_t.get("comfort_violation_kh")
+    day["comfort_violation_kh"] = comfort.sum((-1, -2)) if comfort is not None else torch.zeros(n_days, dtype=f64)
     day["homes"] = TensorDict(
         {k: homes_t[k].sum(-1) for k in ("distribution_gbp", "storage_gbp", "p_net_kwh")}, batch_size=(n_days, n)
     )

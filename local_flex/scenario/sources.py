@@ -1,4 +1,12 @@
-"""Training and held-out evaluation scenarios from a data configuration (generator, CSV or GB 2021)."""
+"""Where the days come from: the generator, CSV files or the GB 2021 series, split into training, validation and
+held-out evaluation days, with what the homes are told about each day (docs/scenarios.md, "Data sources").
+
+:func:`load_dataset` is the one entry point of the jobs. It takes the fleet size from the data where the data
+has homes (CSV), applies what the data says about each home to the parameters (PV peak, heating, EV, ...),
+attaches the forecaster's ``forecast`` part to every day (before the split, so persistence reads the day before
+even across the split), and chooses the held-out and validation days (the last days, or seeded days spread over
+every month).
+"""
 
 from __future__ import annotations
 
@@ -9,16 +17,22 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDict
+from tensordict import TensorDict, TensorDictBase
 
-from local_flex.scenario.csv_loader import load_csv_scenario
+from local_flex.scenario.csv_loader import EV_SOURCES, TIMESTAMP_CONVENTIONS, read_csv_data
+from local_flex.scenario.forecasts import ForecastConfig, apply_forecast
 from local_flex.scenario.gb2021 import default_gb2021_dir, load_gb2021
-from local_flex.scenario.generator import generate_scenario
+from local_flex.scenario.generator import DAYS_PER_YEAR, generate_scenario
 from local_flex.scenario.params import ParameterError, SystemParams
+from local_flex.scenario.selection import scenario_dates, stratified_days
 
 KINDS = ("generator", "csv", "gb2021")
-# Evaluation days of the generator come from another seed (and other calendar days) than training.
+SELECTIONS = ("last", "stratified")
+DEFAULT_N_HOMES = 10
+"""Fleet size of the generator and the GB 2021 series when the job does not set one."""
+# Held-out days of the generator come from other seeds (and other calendar days) than training.
 EVAL_SEED_OFFSET = 1_000_003
+VAL_SEED_OFFSET = 2_000_029
 
 
 @dataclass(frozen=True)
@@ -27,33 +41,64 @@ class DataConfig:
 
     Attributes:
         kind: ``"generator"``, ``"csv"`` or ``"gb2021"``.
-        train_days: training days (generator; for real data ``None`` = all days not held out).
-        eval_days: held-out evaluation days (the last days of real data).
+        train_days: training days (generator; for real data ``None`` = every day not held out, else at most this
+            many).
+        eval_days: held-out evaluation days, or ``"all"`` (every day: evaluation only, nothing is trained).
+        val_days: validation days (for choosing hyperparameters), distinct from training and evaluation days.
+        selection: ``"last"`` (the last days are held out) or ``"stratified"`` (seeded days spread over every
+            month of the data), for real data.
         first_day_of_year: calendar day of the first day (generator, gb2021).
         path: folder of the CSV files (csv) or of the GB 2021 data (gb2021; ``None`` = the default folder).
         system_file: system series file name in ``path`` (csv).
         homes_file: per-home series file name in ``path`` (csv).
+        attributes_file: optional home attributes file name in ``path`` (csv).
+        timestamps: ``"start"`` or ``"end"`` (hour-ending stamps) (csv).
+        currency: the currency of the data's money values (csv; ``None``: what the price column names, else
+            GBP).
+        ev: where the EVs come from (csv): ``auto``, ``data``, ``generator`` or ``none``.
     """
 
     kind: str = "generator"
     train_days: int | None = 256
-    eval_days: int = 30
+    eval_days: int | str = 30
+    val_days: int = 0
+    selection: str = "last"
     first_day_of_year: int = 0
     path: str | None = None
-    system_file: str | None = "system.csv"
-    homes_file: str | None = "homes.csv"
+    system_file: str = "system.csv"
+    homes_file: str = "homes.csv"
+    attributes_file: str | None = None
+    timestamps: str = "start"
+    currency: str | None = None
+    ev: str = "auto"
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ParameterError(f"data.kind = {self.kind!r}: must be one of {KINDS}")
-        if self.train_days is not None and (not isinstance(self.train_days, int) or self.train_days < 1):
+        if self.train_days is not None and (
+            isinstance(self.train_days, bool) or not isinstance(self.train_days, int) or self.train_days < 1
+        ):
             raise ParameterError(f"data.train_days = {self.train_days!r}: must be a whole number >= 1 (or null)")
         if self.kind == "generator" and self.train_days is None:
             raise ParameterError("data.train_days = null: the generator needs a number of training days")
-        if not isinstance(self.eval_days, int) or self.eval_days < 1:
-            raise ParameterError(f"data.eval_days = {self.eval_days!r}: must be a whole number >= 1")
+        if self.eval_days != "all" and (
+            isinstance(self.eval_days, bool) or not isinstance(self.eval_days, int) or self.eval_days < 1
+        ):
+            raise ParameterError(f"data.eval_days = {self.eval_days!r}: must be a whole number >= 1 or 'all'")
+        if self.eval_days == "all" and self.kind == "generator":
+            raise ParameterError("data.eval_days = 'all' needs real data (csv or gb2021); give a number of days")
+        if isinstance(self.val_days, bool) or not isinstance(self.val_days, int) or self.val_days < 0:
+            raise ParameterError(f"data.val_days = {self.val_days!r}: must be a whole number >= 0")
+        if self.selection not in SELECTIONS:
+            raise ParameterError(f"data.selection = {self.selection!r}: must be one of {SELECTIONS}")
         if self.kind == "csv" and not self.path:
             raise ParameterError("data.path is required for data=csv (the folder with the CSV files)")
+        if self.timestamps not in TIMESTAMP_CONVENTIONS:
+            raise ParameterError(f"data.timestamps = {self.timestamps!r}: must be one of {TIMESTAMP_CONVENTIONS}")
+        if self.ev not in EV_SOURCES:
+            raise ParameterError(f"data.ev = {self.ev!r}: must be one of {EV_SOURCES}")
+        if self.currency is not None and (not isinstance(self.currency, str) or len(self.currency) != 3):
+            raise ParameterError(f"data.currency = {self.currency!r}: must be a three-letter code such as EUR")
 
     @classmethod
     def from_dict(cls, config: Mapping[str, Any]) -> DataConfig:
@@ -64,54 +109,153 @@ class DataConfig:
         return cls(**dict(config))
 
 
-def load_splits(
-    data: DataConfig, params: SystemParams, seed: int, *, dtype: torch.dtype = torch.float32, device="cpu"
-) -> tuple[TensorDict, TensorDict]:
-    """``(train, eval)`` scenarios for ``data``; the evaluation days are never training days."""
-    if data.kind == "generator":
-        train = generate_scenario(
-            params,
-            data.train_days,
-            seed,
-            start_day_of_year=data.first_day_of_year,
-            dtype=dtype,
-            device=device,
+@dataclass(frozen=True)
+class Dataset:
+    """The days of a job and the system they are for.
+
+    Attributes:
+        params: the system (fleet size and per-home values from the data where it has them).
+        train: training days (``None`` for an evaluation of every day).
+        validation: validation days (``None`` without).
+        evaluation: held-out evaluation days.
+        currency: the currency of every money value (ISO 4217).
+        home_ids: the homes' ids in the data (``None`` for generated homes).
+        overrides: the per-home parameter values taken from the data, ``"group.field" -> [n]``.
+    """
+
+    params: SystemParams
+    train: TensorDict | None
+    validation: TensorDict | None
+    evaluation: TensorDict
+    currency: str = "GBP"
+    home_ids: list[str] | None = None
+    overrides: dict[str, list] = dataclasses.field(default_factory=dict)
+
+
+def system_parameters(system: Mapping[str, Any], n_homes: int, overrides: Mapping[str, list] | None = None):
+    """Validated parameters from the ``system`` config group, the fleet size and per-home values from the data."""
+    config: dict[str, Any] = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in dict(system).items()}
+    for key, values in (overrides or {}).items():
+        group, field = key.split(".")
+        config.setdefault(group, {})[field] = list(values)
+    return SystemParams.from_dict({**config, "n_homes": n_homes})
+
+
+def _split(data: DataConfig, days: TensorDictBase, seed: int):
+    """``(train, validation, evaluation)`` of real data (module docstring)."""
+    n = int(days.batch_size[0])
+    if data.eval_days == "all":
+        return None, None, days
+    held = data.eval_days + data.val_days
+    if n <= held:
+        raise ParameterError(
+            f"data.eval_days = {data.eval_days} and data.val_days = {data.val_days} leave no training days of the "
+            f"{n} loaded"
         )
-        held_out_start = (data.first_day_of_year + data.train_days) % 365
-        evaluation = generate_scenario(
-            params,
-            data.eval_days,
-            seed + EVAL_SEED_OFFSET,
-            start_day_of_year=held_out_start,
-            dtype=dtype,
-            device=device,
-        )
-        return train, evaluation
+    if data.selection == "last":
+        evaluation = list(range(n - data.eval_days, n))
+        validation = list(range(n - held, n - data.eval_days))
+    else:
+        dates = scenario_dates(days)
+        evaluation = stratified_days(dates, data.eval_days, seed)
+        rest = [i for i in range(n) if i not in set(evaluation)]
+        validation = stratified_days(dates, data.val_days, seed + 1, among=rest)
+    taken = set(evaluation) | set(validation)
+    train = [i for i in range(n) if i not in taken]
+    if data.train_days is not None:
+        train = train[: data.train_days]
+
+    def pick(index: list[int]) -> TensorDict | None:
+        return days[torch.tensor(index, dtype=torch.int64)] if index else None
+
+    return pick(train), pick(validation), pick(evaluation)
+
+
+def load_dataset(
+    data: DataConfig,
+    system: Mapping[str, Any],
+    n_homes: int | None,
+    seed: int,
+    forecast: ForecastConfig | None = None,
+    *,
+    dtype: torch.dtype = torch.float32,
+    device: torch.device | str = "cpu",
+) -> Dataset:
+    """The days of ``data`` for the system of ``system`` (a mapping of parameter groups), split (module docstring).
+
+    Args:
+        data: where the days come from.
+        system: the ``system`` parameter groups (as in ``configs/system``).
+        n_homes: the fleet size; ``None``: the data's (CSV) or :data:`DEFAULT_N_HOMES`. For CSV data a number that
+            differs from the file's homes is an error naming both.
+        seed: seed of the generated homes, of the day selection and of noisy forecasts.
+        forecast: the forecaster (default: :class:`ForecastConfig`'s default, the realistic one).
+        dtype: floating dtype of the series.
+        device: device of the returned TensorDicts.
+    """
+    forecast = forecast or ForecastConfig()
     if data.kind == "csv":
         folder = Path(data.path)
-        days = load_csv_scenario(
-            folder / data.system_file, folder / data.homes_file, params, dtype=dtype, device=device
+        attributes = folder / data.attributes_file if data.attributes_file else None
+        csv = read_csv_data(
+            folder / data.system_file,
+            folder / data.homes_file,
+            attributes_csv=attributes,
+            timestamps=data.timestamps,
+            currency=data.currency,
         )
-    else:
+        if n_homes is not None and n_homes != csv.n_homes:
+            raise ParameterError(
+                f"n_homes = {n_homes} but {csv.names[1]} has {csv.n_homes} homes; leave n_homes unset (null) to "
+                "take the fleet from the data"
+            )
+        overrides = csv.parameter_overrides()
+        if data.ev == "none":
+            overrides["ev.e_capacity_kwh"] = [0.0] * csv.n_homes
+        params = system_parameters(system, csv.n_homes, overrides)
+        days = csv.scenario(params, ev=data.ev, seed=seed, dtype=torch.float64)
+        train, validation, evaluation = _split(data, apply_forecast(days, params, forecast, seed), seed)
+        return Dataset(
+            params, *_cast(dtype, device, train, validation, evaluation), csv.currency, csv.home_ids, overrides
+        )
+    params = system_parameters(system, DEFAULT_N_HOMES if n_homes is None else n_homes)
+    if data.kind == "gb2021":
         folder = data.path or default_gb2021_dir()
         if folder is None:
             raise FileNotFoundError(
                 "data=gb2021: no data folder; set data.path or $LOCAL_FLEX_GB2021_DIR to the gb-2021 folder"
             )
-        n_days = None if data.train_days is None else data.train_days + data.eval_days
+        needed = None
+        if data.train_days is not None and data.eval_days != "all" and data.selection == "last":
+            needed = data.train_days + data.val_days + data.eval_days
         days = load_gb2021(
             params,
             data_dir=folder,
-            n_days=n_days,
+            n_days=needed,
             first_day_of_year=data.first_day_of_year,
             seed=seed,
-            dtype=dtype,
-            device=device,
+            dtype=torch.float64,
         )
-    n = days.batch_size[0]
-    if n <= data.eval_days:
-        raise ParameterError(f"data.eval_days = {data.eval_days} leaves no training days of the {n} loaded")
-    train_end = n - data.eval_days
-    if data.train_days is not None:
-        train_end = min(train_end, data.train_days)
-    return days[:train_end], days[n - data.eval_days :]
+        train, validation, evaluation = _split(data, apply_forecast(days, params, forecast, seed), seed)
+        return Dataset(params, *_cast(dtype, device, train, validation, evaluation))
+
+    def generated(n_days: int, seed_: int, start: int) -> TensorDict:
+        days = generate_scenario(params, n_days, seed_, start_day_of_year=start % DAYS_PER_YEAR, dtype=torch.float64)
+        return apply_forecast(days, params, forecast, seed_)
+
+    first = data.first_day_of_year
+    train = generated(data.train_days, seed, first)
+    evaluation = generated(data.eval_days, seed + EVAL_SEED_OFFSET, first + data.train_days)
+    validation = None
+    if data.val_days:
+        validation = generated(data.val_days, seed + VAL_SEED_OFFSET, first + data.train_days + data.eval_days)
+    return Dataset(params, *_cast(dtype, device, train, validation, evaluation))
+
+
+def _cast(dtype: torch.dtype, device, *splits: TensorDict | None) -> tuple[TensorDict | None, ...]:
+    def cast(td: TensorDict | None) -> TensorDict | None:
+        if td is None:
+            return None
+        return td.apply(lambda x: x.to(dtype) if x.is_floating_point() else x).to(device)
+
+    return tuple(cast(td) for td in splits)

@@ -40,7 +40,12 @@ class DayTables:
     constants: dict[str, torch.Tensor]
     """Per-home constants of the devices' step physics ``[n]`` (floats in the tables' dtype)."""
     scenario: TensorDict
-    """The scenario itself (``[days]``), in the tables' dtype and device, for observations."""
+    """The scenario itself (``[days]``), in the tables' dtype and device."""
+    observed: TensorDict
+    """What the homes are told about the days: the scenario's ``forecast`` part, or the scenario itself (perfect
+    information). Observations read it; costs never do."""
+    observed_system: torch.Tensor
+    """``[days, T, 3]``: the system table of what the homes are told."""
 
     @property
     def n_days(self) -> int:
@@ -87,7 +92,14 @@ class DayTables:
     def select_days(self, index: torch.Tensor | slice) -> DayTables:
         """The tables of a subset of the days (same model, dtype and device)."""
         return DayTables(
-            self.model, self.home[index], self.channels, self.system[index], self.constants, self.scenario[index]
+            self.model,
+            self.home[index],
+            self.channels,
+            self.system[index],
+            self.constants,
+            self.scenario[index],
+            self.observed[index],
+            self.observed_system[index],
         )
 
 
@@ -135,23 +147,29 @@ def build_day_tables(
         channels.update(own)
     names = tuple(channels)
     home = torch.stack([channels[k] for k in names], dim=1).permute(0, 3, 1, 2)  # [D, T, K, n]
-    price = sc[schema.PRICE].to(f64)
-    carbon_cost = costs.carbon_cost_per_kwh(sc[schema.CARBON].to(f64), params.grid.scc_gbp_per_tco2)
-    system = torch.stack([price, carbon_cost, price + carbon_cost], dim=-1)  # [D, T, 3]
+
+    def system_table(series) -> torch.Tensor:
+        price = series[schema.PRICE].to(f64)
+        carbon_cost = costs.carbon_cost_per_kwh(series[schema.CARBON].to(f64), params.grid.scc_gbp_per_tco2)
+        return torch.stack([price, carbon_cost, price + carbon_cost], dim=-1)  # [D, T, 3]
+
+    system = system_table(sc)
+    forecast = sc.get(schema.FORECAST) if schema.FORECAST in sc.keys() else None
+    observed_system = system if forecast is None else system_table(forecast)
     # A finite stand-in for +inf keeps float32 arithmetic clean (the bound is never reached).
     home = torch.nan_to_num(home, posinf=1e6, neginf=-1e6)
 
     def cast(x: torch.Tensor) -> torch.Tensor:
         return x.to(device=device, dtype=dtype if x.is_floating_point() else x.dtype).contiguous()
 
-    floats = {k: v.to(dtype) for k, v in sc.items(include_nested=True, leaves_only=True) if v.is_floating_point()}
-    scenario_cast = sc.clone()
-    scenario_cast.update(floats)
+    scenario_cast = sc.apply(lambda x: x.to(dtype) if x.is_floating_point() else x).to(device)
     return DayTables(
         model=model,
         home=cast(home),
         channels=names,
         system=cast(system),
         constants={k: cast(v) for k, v in model.constants.items()},
-        scenario=scenario_cast.to(device),
+        scenario=scenario_cast,
+        observed=scenario_cast if forecast is None else scenario_cast.get(schema.FORECAST),
+        observed_system=cast(observed_system),
     )

@@ -15,16 +15,42 @@ from torchrl.envs import EnvBase
 
 from local_flex.envs.observations import ObservationConfig
 from local_flex.evaluation import BaselinePolicy, CostSummary, EvaluationReport, baseline_summaries, run_policy
-from local_flex.evaluation.evaluate import evaluate_policy, optimum_summary
+from local_flex.evaluation.evaluate import evaluate_policy, forecast_informed_summary, optimum_summary
+from local_flex.scenario import schema
+from local_flex.scenario.forecasts import ForecastConfig
 from local_flex.scenario.params import SystemParams
+from local_flex.scenario.selection import scenario_dates, stratified_days
+from local_flex.scenario.sources import DataConfig, Dataset, load_dataset
 
 log = logging.getLogger(__name__)
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 
-def system_params(system: Mapping[str, Any], n_homes: int) -> SystemParams:
-    """Validated parameters from the ``system`` config group and the job's ``n_homes``."""
-    return SystemParams.from_dict({**dict(system), "n_homes": n_homes})
+PERFECT = ForecastConfig(kind="perfect")
+
+
+def job_dataset(cfg, *, dtype: torch.dtype = torch.float32) -> Dataset:
+    """The days of a job's config (``data``, ``system``, ``n_homes``, ``seed``, ``forecast``), split."""
+    from omegaconf import OmegaConf
+
+    # Runs from before forecasts existed saw every day exactly: their config has no forecast group.
+    forecast_cfg = cfg.get("forecast")
+    forecast = ForecastConfig(**OmegaConf.to_container(forecast_cfg, resolve=True)) if forecast_cfg else PERFECT
+    return load_dataset(
+        DataConfig.from_dict(OmegaConf.to_container(cfg.data, resolve=True)),
+        OmegaConf.to_container(cfg.system, resolve=True),
+        cfg.get("n_homes"),
+        cfg.seed,
+        forecast,
+        dtype=dtype,
+    )
+
+
+def demonstration_days(days: TensorDictBase, count: int, seed: int) -> torch.Tensor:
+    """Indices of ``count`` of ``days`` drawn across the whole set (seeded, spread over its months), never the
+    first ``count`` in date order (with real data those would cover one season)."""
+    count = min(count, int(days.batch_size[0]))
+    return torch.tensor(stratified_days(scenario_dates(days), count, seed + 11), dtype=torch.int64)
 
 
 def observation_config(config: Mapping[str, Any]) -> ObservationConfig:
@@ -81,18 +107,27 @@ class EvaluationContext:
     observation: ObservationConfig
     baselines: tuple[CostSummary, CostSummary]
     optimum: CostSummary | None
+    forecast_informed: CostSummary | None = None
+    currency: str = "GBP"
     device: Any = "cpu"
     seconds: float = 0.0
     """Wall-clock spent on evaluation (building included): training time excludes it."""
 
     @classmethod
     def build(
-        cls, days, params, mode, observation, *, with_optimum: bool, cache_dir: str | Path | None = None, device="cpu"
+        cls, days, params, mode, observation, *, with_optimum: bool, currency: str = "GBP", device="cpu"
     ) -> EvaluationContext:
+        """Baselines (and, ``with_optimum``, the optimum and, where the days carry a forecast, the forecast-informed
+        reference) of the held-out days, computed once."""
         start = time.perf_counter()
         baselines = baseline_summaries(days, params, device=device)
         optimum = optimum_summary(days, params) if with_optimum else None
-        return cls(days, params, mode, observation, baselines, optimum, device, time.perf_counter() - start)
+        informed = None
+        if with_optimum and schema.FORECAST in days.keys():
+            informed = forecast_informed_summary(days, params)
+        return cls(
+            days, params, mode, observation, baselines, optimum, informed, currency, device, time.perf_counter() - start
+        )
 
     def evaluate(self, policy, name: str = "method") -> EvaluationReport:
         """Deterministic evaluation of ``policy`` on the held-out days (its time is added to ``seconds``)."""
@@ -105,6 +140,8 @@ class EvaluationContext:
             observation=self.observation,
             optimum=self.optimum,
             baselines=self.baselines,
+            forecast_informed=self.forecast_informed,
+            currency=self.currency,
             name=name,
             device=self.device,
         )

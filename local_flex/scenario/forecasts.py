@@ -1,0 +1,210 @@
+"""Forecasts instead of foresight: what each home is told about a day before it happens (docs/scenarios.md).
+
+A forecaster turns a scenario (days in date order) into the same scenario with a ``forecast`` part: the series
+the homes observe. Observations read the forecast; costs always come from the actual day. The forecasters:
+
+- ``perfect``: the truth (no ``forecast`` part): the upper bound of what any information can give;
+- ``persistence``: each series as it was on the same hour ``lag_days`` earlier (the previous day, or the same
+  weekday last week), taken from the data itself (the earliest days, with no such day in the data, take the latest
+  earlier day, and the very first day the last day of the data);
+- ``noisy``: the truth with a seeded error of a given size (a mean absolute percentage error for carbon, demand
+  and PV; a standard deviation in K for the temperature, correlated over the day);
+- ``realistic`` (the default): what a home would have. The import price is a day-ahead tariff (known exactly, in
+  every forecaster); carbon intensity and temperature are published forecasts (``noisy``); the home's own demand,
+  PV and trip energy are ``persistence``.
+
+What a home knows of its own EV plan (``ev_plan``): ``"known"`` (plug-in times and trip energy exactly, as the
+perfect forecaster) or ``"times_known"`` (the default: the owner's plug-in and departure times are known, the trip
+energy is the forecaster's estimate of the day's driving, spread evenly over the away steps; where that plan is
+not feasible for the battery it is scaled down until it is). The environment's feasibility layer always uses the
+true plan: a smart charger is told when the car leaves and what it needs.
+
+Every random draw comes from a generator seeded with ``seed`` (never the global RNG).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+from local_flex.physics import ev
+from local_flex.scenario import schema
+from local_flex.scenario.params import ParameterError, SystemParams
+
+KINDS = ("perfect", "persistence", "noisy", "realistic")
+EV_PLANS = ("known", "times_known")
+_REPAIR_STEPS = 30
+"""Halvings of an infeasible forecast trip before it becomes no trip."""
+
+
+@dataclass(frozen=True)
+class ForecastConfig:
+    """How homes forecast the coming day (module docstring; ``configs`` group ``forecast``).
+
+    Attributes:
+        kind: ``perfect``, ``persistence``, ``noisy`` or ``realistic``.
+        lag_days: persistence lag: 1 (the previous day) or 7 (the same weekday last week).
+        carbon_mape: mean absolute percentage error of the noisy carbon intensity forecast.
+        t_out_sigma_k: standard deviation of the noisy temperature forecast [K].
+        home_mape: mean absolute percentage error of the noisy demand, PV and trip energy forecasts.
+        ev_plan: what a home knows of its EV plan: ``known`` or ``times_known``.
+    """
+
+    kind: str = "realistic"
+    lag_days: int = 1
+    carbon_mape: float = 0.10
+    t_out_sigma_k: float = 1.5
+    home_mape: float = 0.25
+    ev_plan: str = "times_known"
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ParameterError(f"forecast.kind = {self.kind!r}: must be one of {KINDS}")
+        if self.lag_days not in (1, 7):
+            raise ParameterError(f"forecast.lag_days = {self.lag_days!r}: must be 1 or 7")
+        for name in ("carbon_mape", "t_out_sigma_k", "home_mape"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < 10:
+                raise ParameterError(f"forecast.{name} = {value!r}: must be a number in [0, 10)")
+        if self.ev_plan not in EV_PLANS:
+            raise ParameterError(f"forecast.ev_plan = {self.ev_plan!r}: must be one of {EV_PLANS}")
+
+
+def _sigma_of_mape(mape: float) -> float:
+    """Standard deviation of a zero-mean normal error whose mean absolute value is ``mape``."""
+    return mape * math.sqrt(math.pi / 2.0)
+
+
+def lagged_days(dates: list[_dt.date], lag_days: int) -> torch.Tensor:
+    """For each day, the index of the day ``lag_days`` earlier (or the fallback of the module docstring)."""
+    index = {d: i for i, d in enumerate(dates)}
+    order = sorted(range(len(dates)), key=lambda i: dates[i])
+    out = []
+    for d in dates:
+        target = d - _dt.timedelta(days=lag_days)
+        if target in index:
+            out.append(index[target])
+            continue
+        earlier = [j for j in order if dates[j] < d]
+        out.append(earlier[-1] if earlier else order[-1])
+    return torch.tensor(out, dtype=torch.int64)
+
+
+def _dates(scenario: TensorDictBase) -> list[_dt.date]:
+    if schema.DATE in scenario.keys():
+        return [schema.date_of(c) for c in scenario.get(schema.DATE).tolist()]
+    # Without dates, consecutive days (a scenario from code); the persistence lag is then in pool positions.
+    return [_dt.date(2021, 1, 1) + _dt.timedelta(days=d) for d in range(int(scenario.batch_size[0]))]
+
+
+def _noisy_relative(x: torch.Tensor, mape: float, g: torch.Generator) -> torch.Tensor:
+    noise = torch.randn(x.shape, generator=g, dtype=torch.float64)
+    return (x * (1.0 + _sigma_of_mape(mape) * noise)).clamp(min=0.0)
+
+
+def _noisy_temperature(x: torch.Tensor, sigma_k: float, g: torch.Generator) -> torch.Tensor:
+    # Forecast errors of a day are correlated: a day-level offset plus a smaller hourly part.
+    day = torch.randn(*x.shape[:-1], 1, generator=g, dtype=torch.float64)
+    hour = torch.randn(x.shape, generator=g, dtype=torch.float64)
+    return x + sigma_k * (0.8 * day + 0.6 * hour)
+
+
+def _trip_plan(plugged: torch.Tensor, trip_kwh: torch.Tensor, params: SystemParams) -> torch.Tensor:
+    """Driving ``[days, n, T]``: the day's estimated trip energy spread evenly over the away steps, scaled down where
+    the battery could not serve it (so the forecast is a feasible plan for the optimiser)."""
+    away = (~plugged).to(torch.float64)
+    steps_away = away.sum(-1, keepdim=True)
+    h = params.home_tensors(torch.float64)
+    n_days = plugged.shape[0]
+    per_home = [
+        h[k].expand(n_days, -1).contiguous()
+        for k in ("e_capacity_kwh", "e_initial_kwh", "e_min_kwh", "e_charge_max_kwh", "e_discharge_max_kwh")
+    ]
+    has_ev = (h["e_capacity_kwh"] > 0).view(1, -1, 1)
+    limit = h["e_discharge_max_kwh"].view(1, -1, 1)
+    driving = torch.where(steps_away > 0, trip_kwh.unsqueeze(-1) * away / steps_away.clamp(min=1.0), 0.0)
+    driving = torch.minimum(driving, limit) * has_ev
+    for _ in range(_REPAIR_STEPS):
+        bounds = ev.energy_bounds(plugged, driving, *per_home)
+        reason = ev.infeasibility_reason(bounds, plugged, driving, per_home[0], per_home[1], per_home[4])
+        bad = reason != ev.FEASIBLE
+        if not bool(bad.any()):
+            return driving
+        driving = torch.where(bad.unsqueeze(-1), driving * 0.5, driving)
+    return torch.where(bad.unsqueeze(-1), torch.zeros_like(driving), driving)
+
+
+def apply_forecast(scenario: TensorDictBase, params: SystemParams, config: ForecastConfig, seed: int) -> TensorDict:
+    """``scenario`` with the ``forecast`` part of ``config`` (or without one for ``perfect``).
+
+    Args:
+        scenario: the days, in date order (a valid scenario for ``params``).
+        params: the system (the EV limits for a feasible trip plan).
+        config: the forecaster.
+        seed: seed of the noisy forecasts.
+    """
+    out = scenario.exclude(schema.FORECAST)
+    if config.kind == "perfect":
+        return out
+    f64 = torch.float64
+    homes = scenario.get(schema.HOMES)
+    g = torch.Generator().manual_seed(int(seed) + 7_919)
+    lag = lagged_days(_dates(scenario), config.lag_days)
+    noisy_weather = config.kind in ("noisy", "realistic")
+    noisy_homes = config.kind == "noisy"
+
+    def system(key: str) -> torch.Tensor:
+        x = scenario.get(key).to(f64)
+        if key == schema.PRICE:
+            return x  # a day-ahead tariff: known before the day
+        if not noisy_weather:
+            return x[lag]
+        if key == schema.CARBON:
+            return _noisy_relative(x, config.carbon_mape, g)
+        if key == schema.T_OUT:
+            return _noisy_temperature(x, config.t_out_sigma_k, g)
+        return _noisy_relative(x, config.carbon_mape, g)  # solar gain: as uncertain as the sky
+
+    forecast = {key: system(key) for key in schema.FORECAST_SYSTEM_SERIES}
+    own = {}
+    for key in (schema.DEMAND, schema.PV):
+        x = homes.get(key).to(f64)
+        own[key] = _noisy_relative(x, config.home_mape, g) if noisy_homes else x[lag]
+    plugged = homes.get(schema.EV_PLUGGED)
+    driving = homes.get(schema.EV_DRIVING).to(f64)
+    if config.ev_plan == "known":
+        own[schema.EV_PLUGGED], own[schema.EV_DRIVING] = plugged.clone(), driving.clone()
+    else:
+        total = driving.sum(-1)
+        trip = _noisy_relative(total, config.home_mape, g) if noisy_homes else total[lag]
+        own[schema.EV_PLUGGED] = plugged.clone()
+        own[schema.EV_DRIVING] = _trip_plan(plugged.bool(), trip, params)
+    dtype = scenario.get(schema.PRICE).dtype
+    cast = {k: v.to(dtype) if v.is_floating_point() else v for k, v in own.items()}
+    out.set(
+        schema.FORECAST,
+        TensorDict(
+            {
+                **{k: v.to(dtype) for k, v in forecast.items()},
+                schema.HOMES: TensorDict(cast, batch_size=homes.batch_size),
+            },
+            batch_size=scenario.batch_size,
+        ),
+    )
+    return out
+
+
+def forecast_scenario(scenario: TensorDictBase) -> TensorDict:
+    """The days as the homes were told about them: the ``forecast`` part as a scenario of its own (with the
+    calendar), the input of the forecast-informed optimum. A scenario without a forecast is its own forecast."""
+    if schema.FORECAST not in scenario.keys():
+        return scenario.clone()
+    forecast = scenario.get(schema.FORECAST).clone()
+    for key in (schema.DAY_OF_WEEK, schema.DAY_OF_YEAR, schema.DATE):
+        if key in scenario.keys():
+            forecast.set(key, scenario.get(key).clone())
+    return forecast
