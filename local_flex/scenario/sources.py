@@ -30,6 +30,8 @@ KINDS = ("generator", "csv", "gb2021")
 SELECTIONS = ("last", "stratified")
 DEFAULT_N_HOMES = 10
 """Fleet size of the generator and the GB 2021 series when the job does not set one."""
+GENERATOR_TRAIN_DAYS = 256
+"""Training days of the generator when ``data.train_days`` is not set."""
 # Held-out days of the generator come from other seeds (and other calendar days) than training.
 EVAL_SEED_OFFSET = 1_000_003
 VAL_SEED_OFFSET = 2_000_029
@@ -41,8 +43,8 @@ class DataConfig:
 
     Attributes:
         kind: ``"generator"``, ``"csv"`` or ``"gb2021"``.
-        train_days: training days (generator; for real data ``None`` = every day not held out, else at most this
-            many).
+        train_days: training days: the generator's count (``None``: :data:`GENERATOR_TRAIN_DAYS`); for real data
+            ``None`` = every day not held out, else at most this many.
         eval_days: held-out evaluation days, or ``"all"`` (every day: evaluation only, nothing is trained).
         val_days: validation days (for choosing hyperparameters), distinct from training and evaluation days.
         selection: ``"last"`` (the last days are held out) or ``"stratified"`` (seeded days spread over every
@@ -59,7 +61,7 @@ class DataConfig:
     """
 
     kind: str = "generator"
-    train_days: int | None = 256
+    train_days: int | None = None
     eval_days: int | str = 30
     val_days: int = 0
     selection: str = "last"
@@ -79,8 +81,6 @@ class DataConfig:
             isinstance(self.train_days, bool) or not isinstance(self.train_days, int) or self.train_days < 1
         ):
             raise ParameterError(f"data.train_days = {self.train_days!r}: must be a whole number >= 1 (or null)")
-        if self.kind == "generator" and self.train_days is None:
-            raise ParameterError("data.train_days = null: the generator needs a number of training days")
         if self.eval_days != "all" and (
             isinstance(self.eval_days, bool) or not isinstance(self.eval_days, int) or self.eval_days < 1
         ):
@@ -244,11 +244,12 @@ def load_dataset(
         return apply_forecast(days, params, forecast, seed_)
 
     first = data.first_day_of_year
-    train = generated(data.train_days, seed, first)
-    evaluation = generated(data.eval_days, seed + EVAL_SEED_OFFSET, first + data.train_days)
+    n_train = GENERATOR_TRAIN_DAYS if data.train_days is None else data.train_days
+    train = generated(n_train, seed, first)
+    evaluation = generated(data.eval_days, seed + EVAL_SEED_OFFSET, first + n_train)
     validation = None
     if data.val_days:
-        validation = generated(data.val_days, seed + VAL_SEED_OFFSET, first + data.train_days + data.eval_days)
+        validation = generated(data.val_days, seed + VAL_SEED_OFFSET, first + n_train + data.eval_days)
     return Dataset(params, *_cast(dtype, device, train, validation, evaluation))
 
 
