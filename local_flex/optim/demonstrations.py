@@ -5,8 +5,9 @@ mode. At each step the policy :class:`OptimumPolicy` reads the feasible windows 
 current state (``("agents", "window", ...)``) and inverts the environment's action maps
 (:func:`~local_flex.physics.windows.to_signed_action` for the battery's change of stored energy,
 :func:`~local_flex.physics.windows.to_unit_action` for heating and flexible load served). Where a window is
-empty (EV away or without room on the chosen side, a home without heating, nothing queued) the action is **0**,
-a fixed value, never a random number. The day-ahead plan is the stack of the hourly actions ``[n, T, 3]``: the
+empty (EV away or without room on the chosen side, a home without heating, nothing queued) -- or narrower than
+``EMPTY_WINDOW_TOLERANCE_KWH`` (1e-6 kWh: the solver's round-off) -- the action is **0**, a fixed value, never
+a random number. The day-ahead plan is the stack of the hourly actions ``[n, T, 3]``: the
 day-ahead step runs the same step physics from the same states, so it reproduces the same decisions.
 
 **Store.** :class:`DemonstrationStore` keeps the demonstrations of a scenario batch on disk under the sha256 of
@@ -44,6 +45,10 @@ logger = logging.getLogger(__name__)
 MODES = ("hourly", "day_ahead")
 EMPTY_WINDOW_ACTION = (0.0, 0.0, 0.0)
 """Action recorded for (battery, heating, flexible load) where the device has no flexibility at a step."""
+EMPTY_WINDOW_TOLERANCE_KWH = 1e-6
+"""Windows (or the chosen side of the battery's) no wider than this are empty: the solver's round-off leaves
+~1e-9 kWh windows whose position carries no decision (it moves the energy by at most this much) and would
+otherwise be recorded as noise (e.g. 0.64) instead of :data:`EMPTY_WINDOW_ACTION`."""
 REPLAY_TOLERANCE_KWH = 1e-4
 REPLAY_TOLERANCE_REL = 1e-4
 FORMAT_VERSION = 1
@@ -91,10 +96,12 @@ class OptimumPolicy(TensorDictModuleBase):
 
 def actions_for(target: torch.Tensor, window: TensorDictBase) -> torch.Tensor:
     """Actions ``[..., 3]`` that the environment translates into ``target`` (``[..., 3]``: EV change, heating,
-    flexible load served [kWh]) given the step's windows; 0 where a window is empty."""
-    a_bat = to_signed_action(target[..., 0], window.get("ev_delta_min_kwh"), window.get("ev_delta_max_kwh"))
-    a_heat = to_unit_action(target[..., 1], window.get("heat_min_kwh"), window.get("heat_max_kwh"))
-    a_flex = to_unit_action(target[..., 2], window.get("flex_min_kwh"), window.get("flex_max_kwh"))
+    flexible load served [kWh]) given the step's windows; 0 where a window is empty, i.e. no wider than
+    :data:`EMPTY_WINDOW_TOLERANCE_KWH`."""
+    tol = EMPTY_WINDOW_TOLERANCE_KWH
+    a_bat = to_signed_action(target[..., 0], window.get("ev_delta_min_kwh"), window.get("ev_delta_max_kwh"), tol)
+    a_heat = to_unit_action(target[..., 1], window.get("heat_min_kwh"), window.get("heat_max_kwh"), tol)
+    a_flex = to_unit_action(target[..., 2], window.get("flex_min_kwh"), window.get("flex_max_kwh"), tol)
     return torch.stack([a_bat, a_heat, a_flex], -1)
 
 

@@ -154,3 +154,41 @@ def test_optimum_policy_through_run_policy():
     days = solve_days(scenario, params)
     out = run_policy(scenario, params, OptimumPolicy.from_solution(days), dtype=F64, trajectory=True)
     torch.testing.assert_close(out["total_gbp"], days["total_gbp"], rtol=1e-6, atol=1e-7)
+
+
+def test_near_empty_windows_record_the_fixed_empty_action():
+    """Windows narrower than the tolerance (solver round-off, ~1e-9 kWh) are empty: action 0, not noise."""
+    from tensordict import TensorDict
+
+    from local_flex.optim.demonstrations import EMPTY_WINDOW_TOLERANCE_KWH
+
+    tiny = 1e-9
+    window = TensorDict(
+        {
+            # battery: a sliver above the neutral point, then a sliver below it, then a real window
+            "ev_delta_min_kwh": torch.tensor([-4.0, -tiny, -4.0], dtype=F64),
+            "ev_delta_max_kwh": torch.tensor([tiny, 2.0, 2.0], dtype=F64),
+            "heat_min_kwh": torch.tensor([1.0, 0.5, 1.0], dtype=F64),
+            "heat_max_kwh": torch.tensor([1.0 + tiny, 0.5 + tiny, 3.0], dtype=F64),
+            "flex_min_kwh": torch.tensor([0.2, 0.0, 0.0], dtype=F64),
+            "flex_max_kwh": torch.tensor([0.2 + tiny, tiny, 1.0], dtype=F64),
+        },
+        batch_size=[3],
+    )
+    # What a solver returns inside such slivers: a point 64 % of the way across them.
+    target = torch.tensor(
+        [
+            [0.64 * tiny, 1.0 + 0.64 * tiny, 0.2 + 0.64 * tiny],
+            [-0.64 * tiny, 0.5 + 0.64 * tiny, 0.64 * tiny],
+            [1.0, 2.0, 0.25],
+        ],
+        dtype=F64,
+    )
+    action = actions_for(target, window)
+    torch.testing.assert_close(action[:2], torch.zeros(2, 3, dtype=F64))
+    torch.testing.assert_close(action[2], torch.tensor([0.5, 0.5, 0.25], dtype=F64))  # real windows unchanged
+    # The tolerance is documented and small: a window just wider than it is a real one.
+    wide = 10 * EMPTY_WINDOW_TOLERANCE_KWH
+    window["heat_max_kwh"] = window["heat_min_kwh"] + wide
+    target[:, 1] = window["heat_min_kwh"] + 0.64 * wide
+    torch.testing.assert_close(actions_for(target, window)[:, 1], torch.full((3,), 0.64, dtype=F64))
