@@ -22,7 +22,10 @@ model:
   conv_channels: 5
   actor_hidden: [500, 500]
   critic_hidden: [500]
-  mixer: qmix                 # qmix | qmix_hyper2 | vdn
+  critic: mlp                 # per-agent critic: mlp (dense) | conv (day-ahead: Conv1d over the plan's hours)
+  critic_channels: 16         # width of the conv critic's convolutions
+  n_critics: 1                # independent critics (each with its mixer); 2 = TD3's twin critics
+  mixer: qmix                 # qmix | qmix_hyper2 | vdn (sum) | vdn_mean (mean over homes)
   mixer_embed_dim: 64
   hyper_hidden: 64
 
@@ -36,6 +39,11 @@ algo:
   tau: 0.001                  # soft target update
   loss_function: l2
   reward: savings             # savings (per-home savings vs the comfort-matched baseline of that day) | cost
+  policy_delay: 1             # actor and target updates every k-th critic update (TD3: 2)
+  target_policy_noise: 0.0    # TD3 target smoothing on bootstrapped targets (hourly): noise std on the target action
+  target_noise_clip: 0.5
+  ensemble_actor: first       # with n_critics > 1 the actor ascends: first (TD3) | mean | min of the critics
+  n_steps: 1                  # multi-step returns (hourly): n rewards summed, bootstrap gamma^n (none past the day)
 
 optim:
   actor_lr: 1.0e-3
@@ -45,7 +53,13 @@ optim:
 
 collect:
   days_per_iteration: 16      # days simulated per collection (env batch)
-  exploration_sigma: 0.1
+  exploration_sigma: 0.1      # Gaussian exploration scale (action units) ...
+  sigma_final: null           # ... decaying linearly to this value (null = constant) ...
+  sigma_decay_iterations: null  # ... over this many iterations
+
+validation:                   # days to choose hyperparameters and the kept actor on, never trained or evaluated on
+  days: 16                    # generator: their own seed and calendar days; real data: the last training days
+  keep_best: false            # keep the actor of the best validation savings (checked every train.eval_every)
 
 replay:
   capacity: 4096              # exploration transitions (days) kept, at most ...

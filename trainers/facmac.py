@@ -1,11 +1,17 @@
 """Train FACMAC (or the MADDPG / IDDPG comparators) on the residential energy system: ``python -m trainers.facmac``.
 
-Reads top-down: seed -> scenario -> env -> modules -> loss -> demonstrations and replay -> loop (collect, update,
-evaluate, checkpoint) -> final evaluation and results JSON. Every hyperparameter is in ``configs/facmac.yaml``.
+Reads top-down: seed -> scenario (training, validation and held-out evaluation days) -> env -> modules -> loss ->
+demonstrations and replay -> loop (collect, update, validate, checkpoint) -> the optima of the validation and
+evaluation days -> final evaluation and results JSON. Every hyperparameter is in ``configs/facmac.yaml``.
+
+The solver is called during training only for demonstrations (``replay.demo_days > 0``): the validation curve is
+recorded in GBP during training and turned into fractions of the optimum afterwards, when the optima of the
+validation and evaluation days are computed (outside the training wall-clock).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from pathlib import Path
@@ -20,9 +26,13 @@ from tqdm import tqdm
 
 from local_flex.envs import FlexEnv
 from local_flex.envs.transforms import SavingsReward
+from local_flex.evaluation.evaluate import optimum_summary
+from local_flex.evaluation.metrics import savings_per_home_month
 from local_flex.execution import ActorSpec, save_actor
 from local_flex.io import atomic_write_bytes, atomic_write_json
 from local_flex.modules.exploration import GaussianExploration
+from local_flex.objectives.returns import multi_step
+from local_flex.scenario.generator import generate_scenario
 from local_flex.scenario.sources import DataConfig, load_splits
 from local_flex.training.builders import (
     AlgoConfig,
@@ -42,12 +52,16 @@ from local_flex.training.setup import (
     demonstration_plans,
     fleet_days,
     observation_config,
-    progress_postfix,
     system_params,
     transitions,
 )
 
 log = logging.getLogger(__name__)
+
+
+VALIDATION_SEED_OFFSET = 2_000_003
+"""Validation days of the generator come from their own seed (training: ``seed``, evaluation: ``seed +
+EVAL_SEED_OFFSET``) and calendar days after the evaluation days."""
 
 
 def make_env(days, params, cfg, observation, reward_baseline, batch_size, sampling):
@@ -68,6 +82,42 @@ def make_env(days, params, cfg, observation, reward_baseline, batch_size, sampli
     return base, TransformedEnv(base, SavingsReward(reward_baseline.to(cfg.device), scale=1.0 / params.n_homes))
 
 
+def validation_split(data: DataConfig, params, seed: int, n_days: int, train_days):
+    """``(train, validation)``: the validation days are neither training nor evaluation days.
+
+    Generator: ``n_days`` days of their own seed and calendar days (after the evaluation days). Real data: the
+    last ``n_days`` training days, which are then not trained on. ``n_days = 0``: no validation (``None``).
+    """
+    if n_days == 0:
+        return train_days, None
+    if data.kind == "generator":
+        start = (data.first_day_of_year + data.train_days + data.eval_days) % 365
+        days = generate_scenario(params, n_days, seed + VALIDATION_SEED_OFFSET, start_day_of_year=start)
+        return train_days, days.to(train_days.device)
+    n = train_days.batch_size[0]
+    if n <= n_days:
+        raise ValueError(f"validation.days = {n_days} leaves no training days of the {n} available")
+    return train_days[: n - n_days], train_days[n - n_days :]
+
+
+def collect_transitions(env, policy, n_steps: int, algo: AlgoConfig):
+    """One episode of every slot of ``env`` as flat transitions (``algo.n_steps``-step returns in hourly mode)."""
+    if algo.n_steps == 1 or n_steps == 1:
+        return transitions(env, policy, n_steps)
+    with torch.no_grad():
+        rollout = env.rollout(n_steps, policy, break_when_any_done=False)
+    return multi_step(rollout.exclude(("agents", "param")), algo.n_steps, algo.gamma).reshape(-1)
+
+
+def exploration_sigma(collect, iteration: int) -> float:
+    """Exploration scale of an iteration: ``exploration_sigma``, decaying linearly to ``sigma_final`` over
+    ``sigma_decay_iterations`` (constant when either is null)."""
+    if collect.get("sigma_final") is None or not collect.get("sigma_decay_iterations"):
+        return float(collect.exploration_sigma)
+    share = min(1.0, iteration / collect.sigma_decay_iterations)
+    return float(collect.exploration_sigma + share * (collect.sigma_final - collect.exploration_sigma))
+
+
 def train(cfg: DictConfig, run_dir: Path) -> dict:
     start = time.perf_counter()
     # Subnormal floats (e.g. Adam moments of inputs that are always zero) slow CPU arithmetic by orders of
@@ -77,8 +127,12 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     params = system_params(OmegaConf.to_container(cfg.system, resolve=True), cfg.n_homes)
     observation = observation_config(OmegaConf.to_container(cfg.observation, resolve=True))
     model, algo = ModelConfig.from_dict(cfg.model), AlgoConfig.from_dict(cfg.algo)
+    if algo.loss == "maddpg":  # MADDPG's centralised critic sees every home's observation (and the joint action)
+        observation = dataclasses.replace(observation, full_state=True)
     optim = OptimConfig.from_dict(cfg.optim)
-    train_days, eval_days = load_splits(DataConfig.from_dict(cfg.data), params, cfg.seed)
+    data = DataConfig.from_dict(cfg.data)
+    train_days, eval_days = load_splits(data, params, cfg.seed)
+    train_days, val_days = validation_split(data, params, cfg.seed, cfg.validation.days, train_days)
     steps = 1 if cfg.mode == "day_ahead" else params.n_steps
 
     # Environment: random training days; reward as savings per home against the comfort-matched baseline.
@@ -105,7 +159,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         _, demo_env = make_env(
             demo_days, params, cfg, observation, demo_baseline, demo_days.batch_size[0], "sequential"
         )
-        demos = transitions(demo_env, PlanPolicy(plans.to(cfg.device), cfg.mode), steps)
+        demos = collect_transitions(demo_env, PlanPolicy(plans.to(cfg.device), cfg.mode), steps, algo)
     replay = DemoMixReplay(
         fleet_days(params.n_homes, cfg.replay.capacity, cfg.replay.capacity_home_days, cfg.replay.min_days),
         demos,
@@ -114,9 +168,20 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         seed=cfg.seed + 2,
         device=cfg.device,
     )
-    evaluation = EvaluationContext.build(eval_days, params, cfg.mode, observation, with_optimum=True, device=cfg.device)
+    # Baselines only: no optimum is solved before or during training (it is solved after the loop).
+    evaluation = EvaluationContext.build(
+        eval_days, params, cfg.mode, observation, with_optimum=False, device=cfg.device
+    )
+    validation = None
+    if val_days is not None:
+        validation = EvaluationContext.build(
+            val_days, params, cfg.mode, observation, with_optimum=False, device=cfg.device
+        )
 
-    first, elapsed_before, history = 0, 0.0, []
+    def evaluation_seconds() -> float:
+        return evaluation.seconds + (validation.seconds if validation is not None else 0.0)
+
+    first, elapsed_before, history, best = 0, 0.0, [], None
     checkpoint = latest_checkpoint(run_dir / "checkpoints") if cfg.resume else None
     if checkpoint is not None:
         state = load_checkpoint(checkpoint, map_location=cfg.device)
@@ -126,8 +191,12 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         base_env.load_sampler_state(state["env_sampler"])
         torch.set_rng_state(state["torch_rng"])
         first, elapsed_before, history = state["iteration"], state["elapsed_s"], state["history"]
+        best = state.get("best")
         log.info("resumed from %s at iteration %d", checkpoint, first)
     logger = MetricLogger(run_dir, resume_step=first if checkpoint is not None else None)
+
+    def train_seconds() -> float:
+        return elapsed_before + time.perf_counter() - start - evaluation_seconds()
 
     def save(iteration: int) -> None:
         state = {
@@ -137,22 +206,26 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             "env_sampler": base_env.sampler_state(),
             "torch_rng": torch.get_rng_state(),
             "iteration": iteration,
-            "elapsed_s": elapsed_before + time.perf_counter() - start - evaluation.seconds,
+            "elapsed_s": train_seconds(),
             "history": history,
             "actor": actor.state_dict(),
         }
+        if best is not None:
+            state["best"] = best
         save_checkpoint(run_dir / "checkpoints", f"iteration_{iteration:06d}", state)
 
-    report = None
+    updates = max(0, first - cfg.train.warmup_iterations) * cfg.train.updates_per_iteration
     bar = tqdm(
         range(first, cfg.train.iterations), initial=first, total=cfg.train.iterations, desc="facmac", dynamic_ncols=True
     )
     for iteration in bar:
         collect_start = time.perf_counter()
-        batch = transitions(env, explore, steps)
+        noise.sigma = exploration_sigma(cfg.collect, iteration)
+        batch = collect_transitions(env, explore, steps, algo)
         replay.extend(batch)
         metrics = {
             "train/reward": float(batch.get(("next", "reward")).mean()),
+            "train/exploration_sigma": noise.sigma,
             "time/collect_s": time.perf_counter() - collect_start,
         }
         if iteration >= cfg.train.warmup_iterations:
@@ -161,25 +234,53 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
                 sample = replay.sample(batch_days)
                 losses = learner.update(add_agent_targets(sample) if algo.loss == "iddpg" else sample)
                 replay.anneal()
+                updates += 1
             metrics.update({f"loss/{k}": v for k, v in losses.items()})
             metrics["time/update_s"] = time.perf_counter() - update_start
         done = iteration + 1
-        if done % cfg.train.eval_every == 0 or done == cfg.train.iterations:
-            report, eval_metrics, entry = evaluation.track(actor, done, name=algo.loss)
+        metrics["train/updates"] = updates
+        if validation is not None and (done % cfg.train.eval_every == 0 or done == cfg.train.iterations):
+            # Validation in GBP (no optimum yet): the learning curve, and the best actor when keep_best is on.
+            _, val_metrics, entry = validation.track(actor, done, name=algo.loss)
+            entry.update(updates=updates, train_s=train_seconds())
+            entry["fraction_of_optimum"] = None
             history.append(entry)
-            metrics.update(eval_metrics)
-            bar.set_postfix(progress_postfix(entry))
+            metrics["val/savings_gbp_per_home_month"] = val_metrics["eval/savings_gbp_per_home_month"]
+            metrics["time/train_s"] = entry["train_s"]
+            if cfg.validation.keep_best and (best is None or entry["savings_gbp_per_home_month"] > best["savings"]):
+                best = {
+                    "savings": entry["savings_gbp_per_home_month"],
+                    "iteration": done,
+                    "actor": {k: v.detach().clone() for k, v in actor.state_dict().items()},
+                }
+            bar.set_postfix({"val_savings": f"{entry['savings_gbp_per_home_month']:.2f}"})
         logger.log(done, metrics)
         if done % cfg.train.checkpoint_every == 0 or done == cfg.train.iterations:
             save(done)
         if cfg.train.stop_after_iterations is not None and done >= cfg.train.stop_after_iterations:
             log.info("stopping after %d iterations (train.stop_after_iterations)", done)
             return {"stopped_at": done}
-    logger.close()
+    wall_clock = train_seconds()
 
-    if report is None:  # resumed after the last iteration
-        report = evaluation.evaluate(actor, name=algo.loss)
-    wall_clock = elapsed_before + time.perf_counter() - start - evaluation.seconds
+    # After training: the kept actor, then the optima of the validation and evaluation days.
+    if best is not None:
+        actor.load_state_dict(best["actor"])
+    if validation is not None:
+        validation.optimum = optimum_summary(val_days, params)
+        optimum_savings = savings_per_home_month(validation.baselines[0], validation.optimum)
+        for entry in history:
+            entry["fraction_of_optimum"] = entry["savings_gbp_per_home_month"] / optimum_savings
+            logger.log(entry["iteration"], {"val/fraction_of_optimum": entry["fraction_of_optimum"]})
+    evaluation.optimum = optimum_summary(eval_days, params)
+    report = evaluation.evaluate(actor, name=algo.loss)
+    logger.log(
+        cfg.train.iterations,
+        {
+            "eval/savings_gbp_per_home_month": report.savings()["total"],
+            "eval/fraction_of_optimum": report.fraction_of_optimum(),
+        },
+    )
+    logger.close()
     print(report.table())
     obs = base_env.observations
     spec = ActorSpec(
@@ -195,13 +296,28 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         local=obs.local_names,
     )
     save_actor(run_dir / "actor.pt", actor, spec)
+    val_fractions = [e["fraction_of_optimum"] for e in history]
     results = {
         "config": OmegaConf.to_container(cfg, resolve=True),
         "report": report.to_dict(),
         "train_wall_clock_s": wall_clock,
         "batch_days": batch_days,
         "demo_days": n_demo_days if cfg.replay.demo_days > 0 else 0,
+        "updates": updates,
         "history": history,
+        "validation": None
+        if validation is None
+        else {
+            "days": int(val_days.batch_size[0]),
+            "final_fraction_of_optimum": val_fractions[-1] if val_fractions else None,
+            "best_fraction_of_optimum": max(val_fractions) if val_fractions else None,
+            "kept_iteration": best["iteration"] if best is not None else cfg.train.iterations,
+            "kept_fraction_of_optimum": (
+                next(e["fraction_of_optimum"] for e in history if e["iteration"] == best["iteration"])
+                if best is not None
+                else (val_fractions[-1] if val_fractions else None)
+            ),
+        },
         "run_dir": str(run_dir),
     }
     atomic_write_json(run_dir / cfg.results_file, results)

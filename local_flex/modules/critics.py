@@ -1,9 +1,10 @@
-"""Critics: the shared per-agent critic Q_i(o_i, a_i) and the centralised critic of MADDPG."""
+"""Critics: the shared per-agent critic Q_i(o_i, a_i), the centralised critic of MADDPG, and critic ensembles."""
 
 from __future__ import annotations
 
 import torch
-from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 from torchrl.modules import MLP, MultiAgentMLP
 
@@ -12,6 +13,7 @@ from local_flex.modules.actors import ACTION, OBS_FORECAST, OBS_LOCAL
 CRITIC_INPUT = ("agents", "critic_input")
 AGENT_VALUE = ("agents", "state_action_value")
 JOINT_VALUE = "state_action_value"
+CRITIC_KINDS = ("mlp", "conv")
 
 
 class _ConcatObservationAction(nn.Module):
@@ -49,17 +51,126 @@ def make_agent_critic(
     return TensorDictSequential(concat, TensorDictModule(mlp, in_keys=[CRITIC_INPUT], out_keys=[AGENT_VALUE]))
 
 
+class PlanCriticNet(nn.Module):
+    """``Q_i(o_i, a_i)`` of a day plan that sees its structure over the hours.
+
+    The plan ``[T, 3]`` and the forecast ``[C, T]`` are stacked hour by hour with the running sums of the plan's
+    actions (a storage device's state is the sum of what it did so far) into ``2 * 3 + C`` channels over the
+    ``T`` hours; two ``Conv1d`` layers (kernel 3, ``channels`` wide, ReLU) read them, and dense layers map their
+    flattened output and the local scalars to one value. The same weights serve every home.
+
+    Args:
+        n_channels: forecast channels ``C``.
+        n_steps: hours of the plan ``T`` (the forecast's horizon).
+        n_local: local scalars ``k``.
+        channels: width of the convolutions.
+        hidden: widths of the dense layers.
+    """
+
+    def __init__(
+        self,
+        n_channels: int,
+        n_steps: int,
+        n_local: int,
+        *,
+        channels: int = 16,
+        hidden: tuple[int, ...] = (500,),
+        activation=nn.ReLU,
+    ):
+        super().__init__()
+        self.n_steps = n_steps
+        inputs = n_channels + 6
+        self.conv = nn.Sequential(
+            nn.Conv1d(inputs, channels, kernel_size=3, padding=1),
+            activation(),
+            nn.Conv1d(channels, channels, kernel_size=3, padding=1),
+            activation(),
+        )
+        self.mlp = MLP(
+            in_features=channels * n_steps + n_local,
+            out_features=1,
+            num_cells=list(hidden),
+            activation_class=activation,
+        )
+
+    def forward(self, forecast: torch.Tensor, local: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        batch = local.shape[:-1]
+        plan = action.reshape(-1, self.n_steps, action.shape[-1]).transpose(1, 2)  # [N, 3, T]
+        x = torch.cat([forecast.reshape(-1, *forecast.shape[-2:]), plan, plan.cumsum(-1) / self.n_steps], dim=1)
+        features = torch.cat([self.conv(x).flatten(1), local.reshape(-1, local.shape[-1])], dim=-1)
+        return self.mlp(features).reshape(*batch, 1)
+
+
+def make_plan_critic(
+    n_channels: int, n_steps: int, n_local: int, *, channels: int = 16, hidden: tuple[int, ...] = (500,)
+) -> TensorDictModule:
+    """The per-agent :class:`PlanCriticNet` (day-ahead) as a TensorDict module writing ``Q_i``."""
+    net = PlanCriticNet(n_channels, n_steps, n_local, channels=channels, hidden=hidden)
+    return TensorDictModule(net, in_keys=[OBS_FORECAST, OBS_LOCAL, ACTION], out_keys=[AGENT_VALUE])
+
+
 class _JointInput(nn.Module):
     def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return torch.cat([state, action.flatten(state.dim() - 1)], dim=-1)
 
 
 def make_central_critic(
-    state_size: int, joint_action_size: int, *, hidden: tuple[int, ...] = (500,), activation=nn.ReLU
+    state_size: int,
+    joint_action_size: int,
+    *,
+    hidden: tuple[int, ...] = (500,),
+    activation=nn.ReLU,
+    state_key: str = "state",
 ) -> TensorDictSequential:
-    """MADDPG's centralised critic ``Q(s, a_1, ..., a_n)`` -> ``"state_action_value"`` (one value per sample)."""
-    joint = TensorDictModule(_JointInput(), in_keys=["state", ACTION], out_keys=["critic_input"])
+    """MADDPG's centralised critic ``Q(s, a_1, ..., a_n)`` -> ``"state_action_value"`` (one value per sample).
+
+    Args:
+        state_size: size of the state read at ``state_key``.
+        joint_action_size: ``n * |a|``.
+        hidden: dense widths.
+        state_key: ``"state_full"`` (every home's observation; MADDPG's critic) or ``"state"`` (the mean over homes).
+    """
+    joint = TensorDictModule(_JointInput(), in_keys=[state_key, ACTION], out_keys=["critic_input"])
     mlp = MLP(
         in_features=state_size + joint_action_size, out_features=1, num_cells=list(hidden), activation_class=activation
     )
     return TensorDictSequential(joint, TensorDictModule(mlp, in_keys=["critic_input"], out_keys=[JOINT_VALUE]))
+
+
+class CriticEnsemble(TensorDictModuleBase):
+    """``K`` independent value networks on the same input (TD3's twin critics for ``K = 2``).
+
+    Writes every member's value, stacked last, at ``all_key`` (``[*B, 1, K]``) and their minimum at ``value_key``
+    (the clipped double-Q value TD3's targets use). Members run on shallow copies of the input, so their
+    intermediate keys do not collide.
+
+    Args:
+        members: value networks writing ``value_key`` (``[*B, 1]``).
+        value_key: the members' output (``"state_action_value"``, or the per-agent one for IDDPG).
+        all_key: where the stacked values go (default: ``value_key`` with ``_all`` appended).
+    """
+
+    def __init__(self, members: list[TensorDictModuleBase], value_key=JOINT_VALUE, all_key=None):
+        super().__init__()
+        if len(members) < 2:
+            raise ValueError(f"a critic ensemble needs >= 2 members, got {len(members)}")
+        self.members = nn.ModuleList(members)
+        keys = []
+        for member in members:
+            keys += [k for k in member.in_keys if k not in keys]
+        self.value_key = value_key
+        if all_key is None:
+            all_key = f"{value_key}_all" if isinstance(value_key, str) else (*value_key[:-1], f"{value_key[-1]}_all")
+        self.all_key = all_key
+        self.in_keys = keys
+        self.out_keys = [value_key, all_key]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        values = []
+        for member in self.members:
+            out = member(tensordict.select(*member.in_keys, strict=False).copy())
+            values.append(out.get(self.value_key))
+        stacked = torch.stack(values, dim=-1)
+        tensordict.set(self.all_key, stacked)
+        tensordict.set(self.value_key, stacked.amin(-1))
+        return tensordict

@@ -9,7 +9,7 @@ from torchrl.modules.models.multiagent import Mixer, QMixer, VDNMixer
 
 from local_flex.modules.critics import AGENT_VALUE, JOINT_VALUE
 
-MIXER_KINDS = ("qmix", "qmix_hyper2", "vdn")
+MIXER_KINDS = ("qmix", "qmix_hyper2", "vdn", "vdn_mean")
 
 
 class HyperQMixer(Mixer):
@@ -50,6 +50,21 @@ class HyperQMixer(Mixer):
         return (torch.bmm(hidden, w_final) + self.V(state).view(-1, 1, 1)).view(*batch, 1)
 
 
+class MeanMixer(Mixer):
+    """``Q_tot = mean_i Q_i``: VDN scaled by ``1 / n`` (the reward is a mean over homes, e.g. savings per home).
+
+    Args:
+        n_agents: number of agents.
+        device: torch device.
+    """
+
+    def __init__(self, n_agents: int, device=None):
+        super().__init__(needs_state=False, state_shape=torch.Size([]), n_agents=n_agents, device=device)
+
+    def mix(self, chosen_action_value: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        return chosen_action_value.mean(dim=-2)
+
+
 def make_mixer(
     kind: str, state_size: int, n_agents: int, *, embed_dim: int = 64, hyper_hidden: int = 64, device=None
 ) -> TensorDictModule:
@@ -60,6 +75,8 @@ def make_mixer(
         mixer = HyperQMixer(state_size, n_agents, embed_dim=embed_dim, hyper_hidden=hyper_hidden, device=device)
     elif kind == "vdn":
         return TensorDictModule(VDNMixer(n_agents, device=device), in_keys=[AGENT_VALUE], out_keys=[JOINT_VALUE])
+    elif kind == "vdn_mean":
+        return TensorDictModule(MeanMixer(n_agents, device=device), in_keys=[AGENT_VALUE], out_keys=[JOINT_VALUE])
     else:
         raise ValueError(f"mixer kind = {kind!r}: must be one of {MIXER_KINDS}")
     return TensorDictModule(mixer, in_keys=[AGENT_VALUE, "state"], out_keys=[JOINT_VALUE])

@@ -11,6 +11,22 @@ FACMAC's core; this class adds (model.md §10):
   action (``is_demo``), with gradient to the actor; ``q_filter=True`` keeps it only where the demonstration is
   valued above the actor's action by the current critic (``Q_tot(o, a_demo) > Q_tot(o, mu(o))``).
 
+TD3's conventions (Fujimoto et al. 2018, as TorchRL's :class:`~torchrl.objectives.TD3Loss`) are options:
+
+- **twin critics**: a value network that is a :class:`~local_flex.modules.critics.CriticEnsemble` writes every
+  member's ``Q_tot`` at ``"state_action_value_all"`` and their minimum at ``"state_action_value"``; every member
+  regresses the target, bootstrapped targets use the minimum of the target members (clipped double Q), and the
+  actor ascends ``ensemble_actor``: the first member (TD3), their mean or their minimum;
+- **target policy smoothing**: ``target_policy_noise`` (and ``target_noise_clip``) add clipped Gaussian noise to the
+  target actor's action of bootstrapped targets (never in day-ahead mode, whose target is the reward);
+- **delayed actor updates** are the learner's (``Learner.policy_delay``): it steps the actor every k-th update.
+
+``loss_value`` honours TorchRL's conventions: the replay's importance-sampling weights (the ``priority_weight``
+key, ``"priority_weight"`` as TorchRL >= 0.8's prioritized buffers write it, or ``"_weight"`` as earlier versions
+did) and ``reduction`` (``"mean"``, ``"sum"`` or ``"none"``); it writes each sample's squared
+TD error at the ``priority`` key. Multi-step transitions carry ``"steps_to_next_obs"``: the bootstrap is then
+discounted by ``gamma ** steps`` (TorchRL's TD(0) estimator reads it).
+
 The targets use the target actor, critic and mixer (``delay_actor=delay_value=True``); update them with
 :class:`torchrl.objectives.SoftUpdate`. Losses returned: ``loss_value`` (critic and mixer parameters),
 ``loss_actor`` and ``loss_supervised`` (actor parameters), plus detached diagnostics.
@@ -27,6 +43,12 @@ from tensordict.utils import NestedKey
 from torchrl.objectives import DDPGLoss
 from torchrl.objectives.utils import distance_loss
 
+from local_flex.modules.critics import CriticEnsemble
+
+ENSEMBLE_ACTOR = ("first", "mean", "min")
+LEGACY_WEIGHT = "_weight"
+"""Where TorchRL's prioritized replay buffers put the importance weights before ``"priority_weight"``."""
+
 
 class FACMACLoss(DDPGLoss):
     """FACMAC loss (see the module docstring).
@@ -39,6 +61,12 @@ class FACMACLoss(DDPGLoss):
         supervised_coef: weight C of the supervised term (0 disables it).
         q_filter: apply the supervised term only where the critic prefers the demonstration.
         loss_function: ``"l2"``, ``"l1"`` or ``"smooth_l1"`` for the TD error.
+        reduction: ``"mean"`` (default), ``"sum"`` or ``"none"`` (per sample) for ``loss_value``.
+        use_prioritized_weights: weigh ``loss_value`` by the samples' ``"_weight"`` (``"auto"``: when present).
+        ensemble_actor: with a critic ensemble, what the actor ascends: ``"first"``, ``"mean"`` or ``"min"``.
+        target_policy_noise: std of the target action's smoothing noise (bootstrapped targets; 0 = none).
+        target_noise_clip: the smoothing noise is clipped to ``[-clip, clip]``.
+        action_spec: the action box the smoothed target action is projected into (needed with smoothing noise).
     """
 
     @dataclass
@@ -71,12 +99,39 @@ class FACMACLoss(DDPGLoss):
         supervised_coef: float = 0.0,
         q_filter: bool = False,
         loss_function: str = "l2",
+        reduction: str | None = None,
+        use_prioritized_weights: str | bool = "auto",
+        ensemble_actor: str = "first",
+        target_policy_noise: float = 0.0,
+        target_noise_clip: float = 0.5,
+        action_spec=None,
     ):
         if hysteresis_beta is not None and not 0.0 < hysteresis_beta <= 1.0:
             raise ValueError(f"hysteresis_beta = {hysteresis_beta!r}: must lie in (0, 1] (or None for plain TD)")
         if action_l2 < 0 or supervised_coef < 0:
             raise ValueError(f"action_l2 = {action_l2!r}, supervised_coef = {supervised_coef!r}: must be >= 0")
-        super().__init__(actor_network, value_network, loss_function=loss_function, delay_actor=True, delay_value=True)
+        if ensemble_actor not in ENSEMBLE_ACTOR:
+            raise ValueError(f"ensemble_actor = {ensemble_actor!r}: must be one of {ENSEMBLE_ACTOR}")
+        if target_policy_noise < 0 or target_noise_clip < 0:
+            raise ValueError(f"target_policy_noise = {target_policy_noise!r}, target_noise_clip: must be >= 0")
+        if target_policy_noise > 0 and action_spec is None:
+            raise ValueError("target_policy_noise > 0 needs the action_spec (the box of the smoothed action)")
+        super().__init__(
+            actor_network,
+            value_network,
+            loss_function=loss_function,
+            delay_actor=True,
+            delay_value=True,
+            reduction=reduction,
+            use_prioritized_weights=use_prioritized_weights,
+        )
+        self.ensemble_key = value_network.all_key if isinstance(value_network, CriticEnsemble) else None
+        self.ensemble_actor = ensemble_actor
+        self.target_policy_noise = float(target_policy_noise)
+        self.target_noise_clip = float(target_noise_clip)
+        if action_spec is not None:
+            self.register_buffer("action_low", action_spec.space.low.clone())
+            self.register_buffer("action_high", action_spec.space.high.clone())
         self.hysteresis_beta = None if hysteresis_beta in (None, 1.0) else float(hysteresis_beta)
         self.action_l2 = float(action_l2)
         self.supervised_coef = float(supervised_coef)
@@ -88,36 +143,85 @@ class FACMACLoss(DDPGLoss):
             self._in_keys = sorted({*self._in_keys, self.tensor_keys.demo_action, self.tensor_keys.is_demo}, key=str)
 
     # ------------------------------------------------------------------ value
+    def _maybe_get_priority_weight(self, tensordict: TensorDictBase) -> torch.Tensor | None:
+        """The samples' importance weights at the ``priority_weight`` key, else at TorchRL's former ``"_weight"``."""
+        weights = super()._maybe_get_priority_weight(tensordict)
+        if weights is None and self.use_prioritized_weights in (True, "auto") and LEGACY_WEIGHT in tensordict.keys():
+            weights = tensordict.get(LEGACY_WEIGHT)
+        return weights
+
     def _target_value(self, tensordict: TensorDictBase) -> torch.Tensor:
         terminated = tensordict.get(("next", self.tensor_keys.terminated))
         if bool(terminated.all()):
             # Every sample ends its episode (day-ahead mode): the target is the reward, no bootstrap needed.
             return tensordict.get(("next", self.tensor_keys.reward)).squeeze(-1)
-        return self.value_estimator.value_estimate(tensordict, target_params=self._cached_target_params).squeeze(-1)
+        next_value = None
+        if self.target_policy_noise > 0:
+            next_value = self._smoothed_next_value(tensordict)
+        return self.value_estimator.value_estimate(
+            tensordict, target_params=self._cached_target_params, next_value=next_value
+        ).squeeze(-1)
+
+    def _smoothed_next_value(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """``Q'_tot(s', clip(mu'(s') + clip(N(0, sigma^2), -c, c)))`` with the target networks (TD3's smoothing)."""
+        next_td = tensordict.get("next").copy()
+        with torch.no_grad():
+            with self.target_actor_network_params.to_module(self.actor_network, preserve_module_state=False):
+                next_td = self.actor_network(next_td)
+            action = next_td.get(self.tensor_keys.action)
+            noise = (torch.randn_like(action) * self.target_policy_noise).clamp(
+                -self.target_noise_clip, self.target_noise_clip
+            )
+            low, high = self.action_low.to(action), self.action_high.to(action)
+            next_td.set(self.tensor_keys.action, torch.maximum(torch.minimum(action + noise, high), low))
+            with self.target_value_network_params.to_module(self.value_network, preserve_module_state=False):
+                next_td = self.value_network(next_td)
+        return next_td.get(self.tensor_keys.state_action_value)
 
     def loss_value(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        """Hysteretic TD on ``Q_tot`` (every ensemble member), weighted and reduced as TorchRL's losses are."""
+        weights = self._maybe_get_priority_weight(tensordict)
         td_copy = tensordict.select(*self.value_network.in_keys, strict=False).detach()
         with self.value_network_params.to_module(self.value_network, preserve_module_state=False):
             self.value_network(td_copy)
-        predicted = td_copy.get(self.tensor_keys.state_action_value).squeeze(-1)
-        target = self._target_value(tensordict).to(predicted.dtype)
+        if self.ensemble_key is not None:
+            predicted = td_copy.get(self.ensemble_key).flatten(-2)  # [*B, K]
+        else:
+            predicted = td_copy.get(self.tensor_keys.state_action_value)  # [*B, 1]
+        target = self._target_value(tensordict).to(predicted.dtype).unsqueeze(-1)
         delta = (target - predicted).detach()
-        loss = distance_loss(predicted, target, loss_function=self.loss_function)
+        loss = distance_loss(predicted, target.expand_as(predicted), loss_function=self.loss_function)
         if self.hysteresis_beta is not None:
             loss = loss * torch.where(delta > 0, 1.0, self.hysteresis_beta).to(loss.dtype)
-        tensordict.set(self.tensor_keys.priority, delta.pow(2), inplace=True)
+        loss = loss.sum(-1)  # over the ensemble's members: each regresses the target
+        first = delta[..., 0]
+        tensordict.set(self.tensor_keys.priority, first.pow(2), inplace=True)
         metadata = {
-            "td_error": delta.abs().mean(),
-            "pred_value": predicted.detach().mean(),
+            "td_error": first.abs().mean(),
+            "pred_value": predicted.detach()[..., 0].mean(),
             "target_value": target.mean(),
-            "negative_td_share": (delta <= 0).float().mean(),
+            "negative_td_share": (first <= 0).float().mean(),
         }
-        return loss.mean(), metadata
+        if weights is not None:  # one weight per sample [*B], broadcast over the homes of per-agent losses
+            weights = weights.reshape(*weights.shape, *([1] * (loss.dim() - weights.dim()))).expand_as(loss)
+            weights = weights.to(loss.dtype)
+        return self._reduce_loss(loss, weights=weights), metadata
 
     # ------------------------------------------------------------------ actor
     def _q_tot(self, td: TensorDictBase) -> torch.Tensor:
+        """``Q_tot`` of the td's action under the current (detached) critic; with an ensemble, ``ensemble_actor``."""
         with self._cached_detached_value_params.to_module(self.value_network, preserve_module_state=False):
-            return self.value_network(td).get(self.tensor_keys.state_action_value).squeeze(-1)
+            out = self.value_network(td)
+        if self.ensemble_key is None:
+            q = out.get(self.tensor_keys.state_action_value).squeeze(-1)
+        else:
+            values = out.get(self.ensemble_key).flatten(-2)
+            if self.ensemble_actor == "first":
+                q = values[..., 0]
+            else:
+                q = values.mean(-1) if self.ensemble_actor == "mean" else values.amin(-1)
+        # Per-agent values (independent critics, [*B, n]): the shared actor ascends their mean.
+        return q.mean(-1) if q.dim() > 1 else q
 
     def _actor_pass(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, torch.Tensor]:
         """The actor's action on the samples' observations and its Q_tot under the (detached) critic."""

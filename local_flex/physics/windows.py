@@ -21,9 +21,7 @@ def from_unit_action(action: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -
     return lo + action.clamp(0.0, 1.0) * (hi - lo)
 
 
-def to_unit_action(
-    value: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor, empty_below: float = 0.0
-) -> torch.Tensor:
+def to_unit_action(value: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor, empty_below: float = 0.0) -> torch.Tensor:
     """Inverse of :func:`from_unit_action`; 0 where the window is empty (``hi - lo <= empty_below``)."""
     width = hi - lo
     has_room = width > empty_below
@@ -47,9 +45,7 @@ def from_signed_action(action: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor)
     return neutral + a.clamp(min=0.0) * (hi - neutral) + a.clamp(max=0.0) * (neutral - lo)
 
 
-def to_signed_action(
-    value: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor, empty_below: float = 0.0
-) -> torch.Tensor:
+def to_signed_action(value: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor, empty_below: float = 0.0) -> torch.Tensor:
     """Inverse of :func:`from_signed_action`; 0 where the chosen side of the window is empty (no wider than
     ``empty_below``)."""
     neutral = torch.minimum(torch.maximum(torch.zeros_like(lo), lo), hi)

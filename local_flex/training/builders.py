@@ -13,14 +13,23 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictSequential
-from torchrl.objectives import DDPGLoss, LossModule, SoftUpdate, ValueEstimators
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from torchrl.objectives import SoftUpdate, ValueEstimators
 
 from local_flex.envs.flex_env import FlexEnv
 from local_flex.modules.actors import ACTOR_KINDS, make_actor
-from local_flex.modules.critics import agent_input_size, make_agent_critic, make_central_critic
+from local_flex.modules.critics import (
+    AGENT_VALUE,
+    CRITIC_KINDS,
+    JOINT_VALUE,
+    CriticEnsemble,
+    agent_input_size,
+    make_agent_critic,
+    make_central_critic,
+    make_plan_critic,
+)
 from local_flex.modules.mixers import MIXER_KINDS, make_mixer
-from local_flex.objectives.facmac import FACMACLoss
+from local_flex.objectives.facmac import ENSEMBLE_ACTOR, FACMACLoss
 
 LOSS_KINDS = ("facmac", "maddpg", "iddpg")
 REWARDS = ("savings", "cost")
@@ -46,6 +55,12 @@ class ModelConfig:
     conv_channels: int = 5
     actor_hidden: tuple[int, ...] = (500, 500)
     critic_hidden: tuple[int, ...] = (500,)
+    critic: str = "mlp"
+    """Per-agent critic: ``"mlp"`` (dense on the flattened observation and action) or ``"conv"`` (day-ahead: a
+    Conv1d over the hours of the plan, its running sums and the forecast; :class:`PlanCriticNet`)."""
+    critic_channels: int = 16
+    n_critics: int = 1
+    """Independent critics (with their mixers): 2 = TD3's twin critics (:class:`CriticEnsemble`)."""
     mixer: str = "qmix"
     mixer_embed_dim: int = 64
     hyper_hidden: int = 64
@@ -53,6 +68,12 @@ class ModelConfig:
     def __post_init__(self):
         if self.actor not in ACTOR_KINDS:
             raise ValueError(f"model.actor = {self.actor!r}: must be one of {ACTOR_KINDS}")
+        if self.critic not in CRITIC_KINDS:
+            raise ValueError(f"model.critic = {self.critic!r}: must be one of {CRITIC_KINDS}")
+        if self.n_critics < 1:
+            raise ValueError(f"model.n_critics = {self.n_critics!r}: must be >= 1")
+        if self.critic_channels < 1:
+            raise ValueError(f"model.critic_channels = {self.critic_channels!r}: must be >= 1")
         if self.mixer not in MIXER_KINDS:
             raise ValueError(f"model.mixer = {self.mixer!r}: must be one of {MIXER_KINDS}")
         for name in ("conv_channels", "mixer_embed_dim", "hyper_hidden"):
@@ -79,8 +100,24 @@ class AlgoConfig:
     reward: str = "savings"
     """``"savings"``: per-home savings against the comfort-matched baseline of the same day; ``"cost"``: minus
     the system's cost in GBP, as the environment emits it."""
+    policy_delay: int = 1
+    """Actor (and target) updates every ``policy_delay``-th critic update (TD3: 2)."""
+    target_policy_noise: float = 0.0
+    """TD3's target policy smoothing (bootstrapped targets only): std of the noise on the target action."""
+    target_noise_clip: float = 0.5
+    ensemble_actor: str = "first"
+    """With ``model.n_critics > 1``: the actor ascends the first critic (TD3), their ``mean`` or their ``min``."""
+    n_steps: int = 1
+    """Multi-step returns (hourly mode): each transition's reward is the discounted sum of ``n_steps`` rewards
+    and it bootstraps ``gamma ** n_steps`` from the state ``n_steps`` later (none past the end of the day)."""
 
     def __post_init__(self):
+        if self.policy_delay < 1:
+            raise ValueError(f"algo.policy_delay = {self.policy_delay!r}: must be >= 1")
+        if self.n_steps < 1:
+            raise ValueError(f"algo.n_steps = {self.n_steps!r}: must be >= 1")
+        if self.ensemble_actor not in ENSEMBLE_ACTOR:
+            raise ValueError(f"algo.ensemble_actor = {self.ensemble_actor!r}: must be one of {ENSEMBLE_ACTOR}")
         if self.reward not in REWARDS:
             raise ValueError(f"algo.reward = {self.reward!r}: must be one of {REWARDS}")
         if self.loss not in LOSS_KINDS:
@@ -119,34 +156,51 @@ class Learner:
     """What the training loop needs: the actor, the loss, the target updater and one optimiser per group."""
 
     actor: TensorDictSequential
-    loss: LossModule
+    loss: FACMACLoss
     target_updater: SoftUpdate
     optimizers: dict[str, torch.optim.Optimizer] = field(default_factory=dict)
     grad_clip_norm: float | None = None
+    policy_delay: int = 1
+    """The actor steps (and the targets move) on every ``policy_delay``-th update; the critic on every update."""
+    updates: int = 0
 
     def update(self, batch: TensorDictBase) -> dict[str, float]:
-        """One gradient step on every ``loss_*`` term, then a soft update of the targets."""
-        losses = self.loss(batch)
+        """One gradient step on the critic and, every ``policy_delay``-th call, on the actor and the targets."""
+        actor_step = self.updates % self.policy_delay == 0
+        self.updates += 1
+        if actor_step:
+            losses = self.loss(batch)
+            optimizers = list(self.optimizers.values())
+        else:
+            value, metadata = self.loss.loss_value(batch)
+            losses = {"loss_value": value, **metadata}
+            optimizers = [self.optimizers["critic"]]
         total = sum(v for k, v in losses.items() if k.startswith("loss_"))
-        for opt in self.optimizers.values():
+        for opt in optimizers:
             opt.zero_grad(set_to_none=True)
         total.backward()
         if self.grad_clip_norm is not None:
-            for opt in self.optimizers.values():
+            for opt in optimizers:
                 params = [p for group in opt.param_groups for p in group["params"]]
                 torch.nn.utils.clip_grad_norm_(params, self.grad_clip_norm)
-        for opt in self.optimizers.values():
+        for opt in optimizers:
             opt.step()
-        self.target_updater.step()
+        if actor_step:
+            self.target_updater.step()
         return {k: float(v.detach().float().mean()) for k, v in losses.items()}
 
     def state_dict(self) -> dict:
-        return {"loss": self.loss.state_dict(), "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()}}
+        return {
+            "loss": self.loss.state_dict(),
+            "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
+            "updates": self.updates,
+        }
 
     def load_state_dict(self, state: dict) -> None:
         self.loss.load_state_dict(state["loss"])
         for key, opt in self.optimizers.items():
             opt.load_state_dict(state["optimizers"][key])
+        self.updates = int(state.get("updates", 0))
 
 
 def build_actor(env: FlexEnv, model: ModelConfig) -> TensorDictSequential:
@@ -164,46 +218,74 @@ def build_actor(env: FlexEnv, model: ModelConfig) -> TensorDictSequential:
     ).to(env.device)
 
 
-def build_learner(
-    env: FlexEnv, actor: TensorDictSequential, model: ModelConfig, algo: AlgoConfig, optim: OptimConfig
-) -> Learner:
-    """Critic (and mixer) for ``algo.loss``, the loss, soft target updates and the two Adam optimisers."""
+def build_value(env: FlexEnv, model: ModelConfig, algo: AlgoConfig) -> TensorDictModuleBase:
+    """The value network of ``algo.loss``: FACMAC's per-agent critic and mixer (``Q_tot``), MADDPG's centralised
+    critic on ``state_full`` and the joint action, or IDDPG's per-agent critic; ``model.n_critics`` copies of it
+    in a :class:`CriticEnsemble` when > 1."""
     obs = env.observations
     n = env.n_homes
     action_numel = int(env.full_action_spec_unbatched["agents", "action"].shape[1:].numel())
-    agent_inputs = agent_input_size(obs.n_forecast, obs.horizon, obs.n_local, action_numel)
-    if algo.loss == "maddpg":
-        value = make_central_critic(obs.state_size, n * action_numel, hidden=model.critic_hidden)
-    else:
-        value = make_agent_critic(n, agent_inputs, hidden=model.critic_hidden)
+
+    def one() -> TensorDictModuleBase:
+        if algo.loss == "maddpg":
+            if not env.observation_config.full_state:
+                raise ValueError("algo.loss = 'maddpg' needs observation.full_state = true (the critic's state)")
+            return make_central_critic(
+                n * obs.state_size, n * action_numel, hidden=model.critic_hidden, state_key="state_full"
+            )
+        if model.critic == "conv":
+            if env.mode != "day_ahead":
+                raise ValueError("model.critic = 'conv' reads a day plan: it needs mode = day_ahead")
+            value = make_plan_critic(
+                obs.n_forecast, obs.horizon, obs.n_local, channels=model.critic_channels, hidden=model.critic_hidden
+            )
+        else:
+            agent_inputs = agent_input_size(obs.n_forecast, obs.horizon, obs.n_local, action_numel)
+            value = make_agent_critic(n, agent_inputs, hidden=model.critic_hidden)
         if algo.loss == "facmac":
-            value = TensorDictSequential(
-                value,
-                make_mixer(
-                    model.mixer, obs.state_size, n, embed_dim=model.mixer_embed_dim, hyper_hidden=model.hyper_hidden
-                ),
+            mixer = make_mixer(
+                model.mixer, obs.state_size, n, embed_dim=model.mixer_embed_dim, hyper_hidden=model.hyper_hidden
             )
-    value = value.to(env.device)
-    if algo.loss == "facmac":
-        loss: LossModule = FACMACLoss(
-            actor,
-            value,
-            hysteresis_beta=algo.hysteresis_beta,
-            action_l2=algo.action_l2,
-            supervised_coef=algo.supervised_coef,
-            q_filter=algo.q_filter,
-            loss_function=algo.loss_function,
+            value = TensorDictSequential(value, mixer)
+        return value
+
+    if model.n_critics > 1:
+        key = AGENT_VALUE if algo.loss == "iddpg" else JOINT_VALUE
+        return CriticEnsemble([one() for _ in range(model.n_critics)], value_key=key).to(env.device)
+    return one().to(env.device)
+
+
+def build_learner(
+    env: FlexEnv, actor: TensorDictSequential, model: ModelConfig, algo: AlgoConfig, optim: OptimConfig
+) -> Learner:
+    """Critic (and mixer) for ``algo.loss``, the loss, soft target updates and the two Adam optimisers.
+
+    The three methods share :class:`FACMACLoss` and every option of ``algo`` (hysteresis, twin critics, smoothing,
+    delays, the supervised term); only the value network differs: FACMAC's per-agent critic and mixer, MADDPG's
+    centralised critic, IDDPG's per-agent critics each regressing the shared reward.
+    """
+    value = build_value(env, model, algo)
+    loss = FACMACLoss(
+        actor,
+        value,
+        hysteresis_beta=algo.hysteresis_beta,
+        action_l2=algo.action_l2,
+        supervised_coef=algo.supervised_coef,
+        q_filter=algo.q_filter,
+        loss_function=algo.loss_function,
+        ensemble_actor=algo.ensemble_actor,
+        target_policy_noise=algo.target_policy_noise,
+        target_noise_clip=algo.target_noise_clip,
+        action_spec=env.full_action_spec_unbatched["agents", "action"],
+    )
+    if algo.loss == "iddpg":
+        # Independent critics: every home's Q_i regresses the shared reward (copied to every home).
+        loss.set_keys(
+            state_action_value=AGENT_VALUE,
+            reward=("agents", "reward"),
+            done=("agents", "done"),
+            terminated=("agents", "terminated"),
         )
-    else:
-        loss = DDPGLoss(actor, value, loss_function=algo.loss_function, delay_actor=True, delay_value=True)
-        if algo.loss == "iddpg":
-            # Independent critics: every home's Q_i regresses the shared reward.
-            loss.set_keys(
-                state_action_value=("agents", "state_action_value"),
-                reward=("agents", "reward"),
-                done=("agents", "done"),
-                terminated=("agents", "terminated"),
-            )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=algo.gamma)
     actor_params = list(loss.actor_network_params.flatten_keys().values())
     value_params = list(loss.value_network_params.flatten_keys().values())
@@ -211,7 +293,9 @@ def build_learner(
         "actor": torch.optim.Adam(actor_params, lr=optim.actor_lr, eps=optim.adam_eps),
         "critic": torch.optim.Adam(value_params, lr=optim.critic_lr, eps=optim.adam_eps),
     }
-    return Learner(actor, loss, SoftUpdate(loss, tau=algo.tau), optimizers, optim.grad_clip_norm)
+    return Learner(
+        actor, loss, SoftUpdate(loss, tau=algo.tau), optimizers, optim.grad_clip_norm, policy_delay=algo.policy_delay
+    )
 
 
 def add_agent_targets(batch: TensorDictBase) -> TensorDictBase:

@@ -98,6 +98,62 @@ def test_hysteresis_scales_negative_td_errors_only(sign):
     assert hysteretic == pytest.approx(plain if sign > 0 else 0.1 * plain, rel=1e-4)
 
 
+@pytest.mark.parametrize("majority", [1.0, -1.0])
+def test_hysteresis_acts_per_sample_on_mixed_signs(majority):
+    """Errors of both signs in one batch: each sample is weighed by its own sign. A hysteresis keyed on the sign of
+    the batch-mean error (the paper's code) weighs them all alike and gives 0.25 or 0.025 here instead."""
+    loss_h, batch = build("day_ahead", beta=0.1)
+    q = _q_tot(loss_h, batch)
+    n = q.shape[0]
+    assert n >= 4
+    signs = torch.full((n,), majority)
+    signs[: n // 4] = -majority  # a quarter of the batch has the other sign
+    batch["next", "reward"] = (q + 0.5 * signs).unsqueeze(-1)
+    weights = torch.where(signs > 0, 1.0, 0.1)
+    expected = float((0.25 * weights).mean())
+    assert float(loss_h.loss_value(batch.clone())[0]) == pytest.approx(expected, rel=1e-4)
+    per_sample = FACMACLoss(loss_h.actor_network, loss_h.value_network, hysteresis_beta=0.1, reduction="none")
+    per_sample.value_network_params.update(loss_h.value_network_params)
+    torch.testing.assert_close(per_sample.loss_value(batch.clone())[0], 0.25 * weights, rtol=1e-4, atol=1e-6)
+
+
+def test_loss_value_honours_importance_weights_and_reduction():
+    """The replay's importance-sampling weights (``_weight``) and ``reduction`` follow TorchRL's losses."""
+    loss_mean, batch = build("day_ahead", beta=0.1)
+    q = _q_tot(loss_mean, batch)
+    n = q.shape[0]
+    offsets = torch.linspace(-1.0, 1.0, n)
+    batch["next", "reward"] = (q + offsets).unsqueeze(-1)
+    losses = {}
+    for reduction in ("none", "sum", "mean"):
+        loss = FACMACLoss(loss_mean.actor_network, loss_mean.value_network, hysteresis_beta=0.1, reduction=reduction)
+        loss.value_network_params.update(loss_mean.value_network_params)
+        losses[reduction] = loss
+    per_sample = losses["none"].loss_value(batch.clone())[0]
+    expected = offsets.pow(2) * torch.where(offsets > 0, 1.0, 0.1)
+    torch.testing.assert_close(per_sample, expected, rtol=1e-4, atol=1e-6)
+    torch.testing.assert_close(losses["sum"].loss_value(batch.clone())[0], expected.sum(), rtol=1e-4, atol=1e-6)
+    torch.testing.assert_close(losses["mean"].loss_value(batch.clone())[0], expected.mean(), rtol=1e-4, atol=1e-6)
+    weights = torch.linspace(0.0, 2.0, n)
+    batch["_weight"] = weights
+    weighted = float(losses["mean"].loss_value(batch.clone())[0])
+    assert weighted == pytest.approx(float((expected * weights).sum() / weights.sum()), rel=1e-4)
+    assert float(losses["sum"].loss_value(batch.clone())[0]) == pytest.approx(
+        float((expected * weights).sum()), rel=1e-4
+    )
+    # Zero weights silence their samples, whatever their error.
+    batch["_weight"] = (offsets > 0).float()
+    assert float(losses["mean"].loss_value(batch.clone())[0]) == pytest.approx(
+        float(expected[offsets > 0].mean()), rel=1e-4
+    )
+    # use_prioritized_weights=False ignores them.
+    ignoring = FACMACLoss(
+        loss_mean.actor_network, loss_mean.value_network, hysteresis_beta=0.1, use_prioritized_weights=False
+    )
+    ignoring.value_network_params.update(loss_mean.value_network_params)
+    assert float(ignoring.loss_value(batch.clone())[0]) == pytest.approx(float(expected.mean()), rel=1e-4)
+
+
 def test_supervised_term_is_zero_without_demonstrations_and_pulls_towards_them():
     loss, batch = build("day_ahead", supervised=1.0)
     assert float(loss.loss_supervised(batch)[0]) == 0.0
@@ -126,6 +182,48 @@ def test_q_filter_drops_demonstrations_the_critic_values_less():
     assert float(share) == 0.0 and float(value) == 0.0
 
 
+class _SumOfActions(torch.nn.Module):
+    """A critic that values every unit of action: Q_tot = scale * sum of the joint action (increasing in it)."""
+
+    def __init__(self):
+        super().__init__()
+        self.scale = torch.nn.Parameter(torch.ones(()))
+
+    def forward(self, action):
+        return self.scale * action.flatten(-3).sum(-1, keepdim=True)
+
+
+def test_q_filter_keeps_demonstrations_valued_higher_and_drops_those_valued_lower():
+    """Half the demonstrations lie above the actor's action (valued higher by an increasing critic: kept), half
+    below it (valued lower: dropped); the term is the mean squared distance over the kept half only."""
+    from tensordict.nn import TensorDictModule
+
+    _, batch = build("day_ahead")
+    loss0, _ = build("day_ahead")
+    critic = TensorDictModule(_SumOfActions(), in_keys=[("agents", "action")], out_keys=["state_action_value"])
+    loss = FACMACLoss(loss0.actor_network, critic, hysteresis_beta=None, supervised_coef=2.0, q_filter=True)
+    td_actor, _ = loss._actor_pass(batch)
+    action = td_actor["agents", "action"].detach()
+    n = action.shape[0]
+    higher = torch.arange(n) % 2 == 0
+    step = torch.where(higher, 0.05, -0.05).view(n, 1, 1, 1)
+    # Inside the box either way: the actor's initial actions are far from its bounds.
+    demo = action + step
+    assert bool((demo[..., 0].abs() < 1).all() and (demo[..., 1:] > 0).all() and (demo[..., 1:] < 1).all())
+    batch["agents", "demo_action"] = demo
+    batch["is_demo"] = torch.ones(n, dtype=torch.bool)
+    value, share = loss.loss_supervised(batch)
+    assert float(share) == pytest.approx(float(higher.float().mean()))
+    per_sample = (0.05**2) * action[0].numel() / N  # sum over the plan, mean over the homes
+    assert float(value) == pytest.approx(2.0 * per_sample, rel=1e-4)
+    # Every demonstration below the actor's action: all dropped.
+    batch["agents", "demo_action"] = action - 0.05
+    assert [float(x) for x in loss.loss_supervised(batch)] == [0.0, 0.0]
+    # Every demonstration above it: all kept.
+    batch["agents", "demo_action"] = action + 0.05
+    assert float(loss.loss_supervised(batch)[1]) == 1.0
+
+
 def test_losses_have_separate_terms_and_leave_the_input_alone():
     loss, batch = build("day_ahead")
     keys = set(batch.keys(True, True))
@@ -138,8 +236,24 @@ def test_losses_have_separate_terms_and_leave_the_input_alone():
         build(beta=1.5)
 
 
-@pytest.mark.parametrize("mixer", ["qmix", "qmix_hyper2", "vdn"])
+@pytest.mark.parametrize("mixer", ["qmix", "qmix_hyper2", "vdn", "vdn_mean"])
 def test_every_mixer_trains(mixer):
+    """Each mixer's critic fits a fixed batch (its TD loss falls well below the start) and the actor's loss falls."""
     loss, batch = build("day_ahead", mixer=mixer)
-    out = loss(batch)
-    (out["loss_value"] + out["loss_actor"]).backward()
+    batch["next", "reward"] = torch.linspace(-1.0, 1.0, batch.shape[0]).unsqueeze(-1)
+    value_params = [p for p in loss.value_network_params.values(True, True) if p.requires_grad]
+    actor_params = [p for p in loss.actor_network_params.values(True, True) if p.requires_grad]
+    critic_opt = torch.optim.Adam(value_params, lr=3e-3)
+    first = float(loss.loss_value(batch.clone())[0])
+    for _ in range(150):
+        critic_opt.zero_grad()
+        loss.loss_value(batch.clone())[0].backward()
+        critic_opt.step()
+    assert float(loss.loss_value(batch.clone())[0]) < 0.2 * first
+    actor_opt = torch.optim.Adam(actor_params, lr=1e-3)
+    start = float(loss.loss_actor(batch.clone())[0])
+    for _ in range(20):
+        actor_opt.zero_grad()
+        loss.loss_actor(batch.clone())[0].backward()
+        actor_opt.step()
+    assert float(loss.loss_actor(batch.clone())[0]) < start

@@ -17,6 +17,7 @@ TINY = [
     "n_homes=3",
     "data.train_days=24",
     "data.eval_days=6",
+    "validation.days=4",
     "replay.demo_days=8",
     "collect.days_per_iteration=4",
     "train.updates_per_iteration=2",
@@ -110,3 +111,42 @@ def test_bad_config_values_name_the_field(tmp_path):
         run(tmp_path, ["algo.loss=ppo"])
     with pytest.raises(ValueError, match="unknown field model.actors"):
         run(tmp_path, ["+model.actors=conv"])
+
+
+def test_training_without_demonstrations_never_calls_the_solver(tmp_path, monkeypatch):
+    """No optimisation before or during training without demonstrations: the optima of the validation and the
+    evaluation days are solved once each, after the last update (their savings are fixed numbers)."""
+    import local_flex.optim
+    import local_flex.optim.demonstrations
+    import local_flex.optim.solve
+    from local_flex.training.builders import Learner
+
+    updates, calls = [0], []
+    real_update, real_solve = Learner.update, local_flex.optim.solve.solve_days
+
+    def counted_update(self, batch):
+        updates[0] += 1
+        return real_update(self, batch)
+
+    def recorded_solve(*args, **kwargs):
+        calls.append(updates[0])
+        return real_solve(*args, **kwargs)
+
+    def no_demonstrations(*args, **kwargs):
+        raise AssertionError("demonstrations requested by a run without them")
+
+    monkeypatch.setattr(Learner, "update", counted_update)
+    monkeypatch.setattr(local_flex.optim.solve, "solve_days", recorded_solve)
+    monkeypatch.setattr(local_flex.optim.demonstrations, "solve_days", no_demonstrations)
+    monkeypatch.setattr(local_flex.optim, "DemonstrationStore", no_demonstrations)
+    results = run(
+        tmp_path,
+        ["algo.supervised_coef=0", "replay.demo_days=0", "train.iterations=4", "train.warmup_iterations=1"],
+    )
+    assert results["updates"] == updates[0] == 3 * 2
+    assert calls == [updates[0], updates[0]]  # validation days, then evaluation days, after the last update
+    assert results["report"]["fraction_of_optimum"] is not None
+    assert all(entry["fraction_of_optimum"] is not None for entry in results["history"])
+    rows = (tmp_path / "run" / "metrics.csv").read_text().splitlines()
+    names = {row.split(",")[1] for row in rows[1:]}
+    assert {"val/savings_gbp_per_home_month", "val/fraction_of_optimum", "time/train_s", "train/updates"} <= names

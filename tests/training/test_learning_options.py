@@ -1,0 +1,324 @@
+"""Options of issue 10: twin critics, target smoothing, delayed actor updates, multi-step returns, the plan critic,
+the mean mixer, MADDPG's full-state critic, validation days and exploration schedules."""
+
+import pytest
+import torch
+from helpers import random_scenario
+from tensordict.nn import TensorDictSequential
+
+from local_flex.envs import FlexEnv, ObservationConfig
+from local_flex.modules.actors import make_actor
+from local_flex.modules.critics import (
+    CriticEnsemble,
+    agent_input_size,
+    make_agent_critic,
+    make_plan_critic,
+)
+from local_flex.modules.mixers import make_mixer
+from local_flex.objectives.facmac import FACMACLoss
+from local_flex.objectives.returns import STEPS_TO_NEXT_OBS, multi_step
+from local_flex.scenario import SystemParams
+from local_flex.training.builders import AlgoConfig, ModelConfig, OptimConfig, build_learner, build_value
+from local_flex.training.replay import mark
+from local_flex.training.setup import transitions
+
+N = 3
+
+
+def make_env(mode="day_ahead", full_state=False, batch_size=None):
+    params = SystemParams(n_homes=N)
+    return FlexEnv(
+        random_scenario(params, 4, seed=1),
+        params,
+        mode=mode,
+        batch_size=batch_size,
+        observation=ObservationConfig(forecast=("grid_cost", "demand"), full_state=full_state),
+    )
+
+
+def small_actor(env):
+    obs = env.observations
+    spec = env.full_action_spec_unbatched["agents", "action"]
+    return make_actor(spec, obs.n_forecast, obs.horizon, obs.n_local, hidden=(16,))
+
+
+def factored_value(env, critic="mlp"):
+    obs = env.observations
+    a_numel = int(env.full_action_spec_unbatched["agents", "action"].shape[1:].numel())
+    if critic == "conv":
+        agent = make_plan_critic(obs.n_forecast, obs.horizon, obs.n_local, channels=8, hidden=(32,))
+    else:
+        agent = make_agent_critic(N, agent_input_size(obs.n_forecast, obs.horizon, obs.n_local, a_numel), hidden=(16,))
+    return TensorDictSequential(agent, make_mixer("qmix", obs.state_size, N, embed_dim=4))
+
+
+def values_of(value, batch):
+    td = value(batch.select(*value.in_keys).clone())
+    return td
+
+
+# ---------------------------------------------------------------- twin critics
+def test_critic_ensemble_writes_every_member_and_their_minimum():
+    torch.manual_seed(0)
+    env = make_env()
+    batch = transitions(env, small_actor(env), 1)
+    ensemble = CriticEnsemble([factored_value(env), factored_value(env)])
+    out = values_of(ensemble, batch)
+    members = [values_of(m, batch)["state_action_value"] for m in ensemble.members]
+    torch.testing.assert_close(out["state_action_value_all"], torch.stack(members, -1))
+    torch.testing.assert_close(out["state_action_value"], torch.minimum(*members))
+    assert not torch.allclose(*members)  # independent initialisations
+    with pytest.raises(ValueError, match=">= 2 members"):
+        CriticEnsemble([factored_value(env)])
+
+
+def _twin_loss(env, **kwargs):
+    actor = small_actor(env)
+    value = CriticEnsemble([factored_value(env), factored_value(env)])
+    loss = FACMACLoss(
+        actor, value, hysteresis_beta=None, action_spec=env.full_action_spec_unbatched["agents", "action"], **kwargs
+    )
+    loss.make_value_estimator(gamma=0.9)
+    return loss
+
+
+def test_twin_critics_each_regress_the_target_and_bootstrap_from_their_minimum():
+    torch.manual_seed(0)
+    env = make_env("hourly")
+    loss = _twin_loss(env)
+    batch = mark(transitions(env, loss.actor_network, 3), demo=False)
+    assert not batch["next", "terminated"].all()
+    # The loss is the sum of both members' squared errors against the same target.
+    target = loss._target_value(batch.clone())
+    td = batch.select(*loss.value_network.in_keys).clone()
+    with loss.value_network_params.to_module(loss.value_network):
+        predicted = loss.value_network(td)["state_action_value_all"].flatten(-2).detach()
+    expected = (predicted - target.unsqueeze(-1)).pow(2).sum(-1).mean()
+    assert float(loss.loss_value(batch.clone())[0]) == pytest.approx(float(expected), rel=1e-4)
+    # The bootstrap is the minimum over the target members at the target actor's next action.
+    nxt = batch["next"].clone()
+    with loss.target_actor_network_params.to_module(loss.actor_network):
+        nxt = loss.actor_network(nxt)
+    with loss.target_value_network_params.to_module(loss.value_network):
+        both = loss.value_network(nxt)["state_action_value_all"].flatten(-2)
+    not_done = (~batch["next", "terminated"]).float().squeeze(-1)
+    manual = batch["next", "reward"].squeeze(-1) + 0.9 * not_done * both.amin(-1)
+    torch.testing.assert_close(target, manual.detach(), rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("which", ["first", "mean", "min"])
+def test_the_actor_ascends_the_chosen_member_of_the_ensemble(which):
+    torch.manual_seed(0)
+    env = make_env()
+    loss = _twin_loss(env, ensemble_actor=which)
+    batch = transitions(env, loss.actor_network, 1)
+    td_actor, q_actor = loss._actor_pass(batch)
+    both = td_actor["state_action_value_all"].flatten(-2).detach()
+    expected = {"first": both[..., 0], "mean": both.mean(-1), "min": both.amin(-1)}[which]
+    torch.testing.assert_close(q_actor.detach(), expected)
+
+
+def test_target_policy_smoothing_perturbs_the_target_action_within_the_clip():
+    torch.manual_seed(0)
+    env = make_env("hourly")
+    plain = _twin_loss(env)
+    batch = mark(transitions(env, plain.actor_network, 3), demo=False)
+    clipped = _twin_loss(env, target_policy_noise=0.3, target_noise_clip=0.0)
+    clipped.load_state_dict(plain.state_dict())
+    # A zero clip is no smoothing at all.
+    torch.testing.assert_close(clipped._target_value(batch.clone()), plain._target_value(batch.clone()))
+    noisy = _twin_loss(env, target_policy_noise=0.3, target_noise_clip=0.5)
+    noisy.load_state_dict(plain.state_dict())
+    assert not torch.allclose(noisy._target_value(batch.clone()), plain._target_value(batch.clone()))
+    with pytest.raises(ValueError, match="action_spec"):
+        FACMACLoss(plain.actor_network, plain.value_network, target_policy_noise=0.1)
+
+
+def test_day_ahead_targets_are_rewards_whatever_the_smoothing():
+    torch.manual_seed(0)
+    env = make_env()
+    loss = _twin_loss(env, target_policy_noise=0.3)
+    batch = transitions(env, loss.actor_network, 1)
+    torch.testing.assert_close(loss._target_value(batch), batch["next", "reward"].squeeze(-1))
+
+
+# ---------------------------------------------------------------- delayed actor updates
+def test_policy_delay_steps_the_actor_and_targets_every_kth_update_only():
+    torch.manual_seed(0)
+    env = make_env()
+    model = ModelConfig(actor_hidden=(16,), critic_hidden=(16,), mixer_embed_dim=4)
+    learner = build_learner(env, small_actor(env), model, AlgoConfig(policy_delay=3, tau=0.5), OptimConfig())
+    batch = mark(transitions(env, learner.actor, 1), demo=False)
+
+    def snapshot(params):
+        return [p.detach().clone() for p in params.values(True, True)]
+
+    changed = []
+    for _ in range(6):
+        actor, critic = snapshot(learner.loss.actor_network_params), snapshot(learner.loss.value_network_params)
+        target = snapshot(learner.loss.target_value_network_params)
+        learner.update(batch.clone())
+        moved = [
+            any(not torch.equal(a, b) for a, b in zip(before, snapshot(params)))
+            for before, params in (
+                (actor, learner.loss.actor_network_params),
+                (critic, learner.loss.value_network_params),
+                (target, learner.loss.target_value_network_params),
+            )
+        ]
+        changed.append(tuple(moved))
+    assert changed == [(True, True, True), (False, True, False), (False, True, False)] * 2
+    assert learner.state_dict()["updates"] == 6
+
+
+# ---------------------------------------------------------------- multi-step returns
+def test_multi_step_sums_discounted_rewards_and_bootstraps_n_steps_later():
+    torch.manual_seed(0)
+    env = make_env("hourly", batch_size=2)
+    actor = small_actor(env)
+    with torch.no_grad():
+        rollout = env.rollout(env.n_steps, actor, break_when_any_done=False).exclude(("agents", "param"))
+    T, n, g = env.n_steps, 3, 0.9
+    out = multi_step(rollout, n, g)
+    r = rollout["next", "reward"]
+    for t in (0, 5, T - 2, T - 1):
+        m = min(n, T - t)
+        assert int(out[0, t][STEPS_TO_NEXT_OBS]) == m
+        expected = sum(g**k * r[:, t + k] for k in range(m))
+        torch.testing.assert_close(out["next", "reward"][:, t], expected)
+        torch.testing.assert_close(
+            out["next", "agents", "observation", "local"][:, t],
+            rollout["next", "agents", "observation", "local"][:, t + m - 1],
+        )
+        assert bool(out["next", "terminated"][:, t].all()) == (t + m >= T)
+    torch.testing.assert_close(out["agents", "action"], rollout["agents", "action"])
+    # TorchRL's TD(0) estimator discounts the bootstrap by gamma ** steps.
+    value = factored_value(env)
+    loss = FACMACLoss(actor, value, hysteresis_beta=None)
+    loss.make_value_estimator(gamma=g)
+    flat = out.reshape(-1)
+    target = loss._target_value(flat.clone())
+    nxt = flat["next"].clone()
+    with torch.no_grad():
+        with loss.target_actor_network_params.to_module(loss.actor_network):
+            nxt = loss.actor_network(nxt)
+        with loss.target_value_network_params.to_module(loss.value_network):
+            q_next = loss.value_network(nxt)["state_action_value"].squeeze(-1)
+    steps = flat[STEPS_TO_NEXT_OBS].squeeze(-1).float()
+    not_done = (~flat["next", "terminated"]).float().squeeze(-1)
+    manual = flat["next", "reward"].squeeze(-1) + g**steps * not_done * q_next
+    torch.testing.assert_close(target, manual, rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="whole episodes"):
+        multi_step(rollout[:, :5], n, g)
+
+
+# ---------------------------------------------------------------- critics and mixers
+def test_plan_critic_shares_weights_across_homes_and_reads_every_hour():
+    torch.manual_seed(0)
+    env = make_env()
+    obs = env.observations
+    critic = make_plan_critic(obs.n_forecast, obs.horizon, obs.n_local, channels=8, hidden=(32,))
+    batch = transitions(env, small_actor(env), 1)
+    q = critic(batch.clone())["agents", "state_action_value"]
+    assert q.shape == (*batch["agents", "observation", "local"].shape[:2], 1)
+    # The homes permuted: their values permute (one set of weights for every home).
+    perm = torch.tensor([2, 0, 1])
+    swapped = batch.clone()
+    swapped["agents"] = batch["agents"][:, perm]
+    torch.testing.assert_close(critic(swapped)["agents", "state_action_value"], q[:, perm])
+    # Every hour of the plan matters, the last one too.
+    late = batch.clone()
+    late["agents", "action"][..., -1, 1] += 0.5
+    assert not torch.allclose(critic(late)["agents", "state_action_value"], q)
+    with pytest.raises(ValueError, match="day_ahead"):
+        build_value(make_env("hourly"), ModelConfig(critic="conv"), AlgoConfig())
+
+
+def test_mean_mixer_is_the_mean_of_the_agents_values():
+    mixer = make_mixer("vdn_mean", 5, N)
+    from tensordict import TensorDict
+
+    td = TensorDict({("agents", "state_action_value"): torch.randn(4, N, 1)}, [4])
+    torch.testing.assert_close(mixer(td)["state_action_value"], td["agents", "state_action_value"].mean(-2))
+
+
+def test_maddpg_critic_sees_every_home_and_the_joint_action():
+    torch.manual_seed(0)
+    env = make_env(full_state=True)
+    algo = AlgoConfig(loss="maddpg")
+    value = build_value(env, ModelConfig(critic_hidden=(16,)), algo)
+    obs = env.observations
+    a_numel = int(env.full_action_spec_unbatched["agents", "action"].shape[1:].numel())
+    assert value.in_keys == ["state_full", ("agents", "action")]
+    assert value.module[1].module.in_features == N * obs.state_size + N * a_numel
+    batch = transitions(env, small_actor(env), 1)
+    q = values_of(value, batch)["state_action_value"]
+    # Another home's observation (in state_full) and its action both change the value.
+    other = batch.clone()
+    other["state_full"][:, -1] += 1.0
+    assert not torch.allclose(values_of(value, other)["state_action_value"], q)
+    other = batch.clone()
+    other["agents", "action"][:, -1] *= 0.5
+    assert not torch.allclose(values_of(value, other)["state_action_value"], q)
+    with pytest.raises(ValueError, match="full_state"):
+        build_value(make_env(full_state=False), ModelConfig(critic_hidden=(16,)), algo)
+
+
+@pytest.mark.parametrize("loss_kind", ["facmac", "maddpg", "iddpg"])
+def test_every_method_takes_the_td3_options(loss_kind):
+    from local_flex.training.builders import add_agent_targets
+
+    torch.manual_seed(0)
+    env = make_env(full_state=loss_kind == "maddpg")
+    model = ModelConfig(actor_hidden=(16,), critic_hidden=(16,), mixer_embed_dim=4, n_critics=2)
+    algo = AlgoConfig(loss=loss_kind, policy_delay=2, ensemble_actor="mean")
+    learner = build_learner(env, small_actor(env), model, algo, OptimConfig())
+    batch = mark(transitions(env, learner.actor, 1), demo=False)
+    if loss_kind == "iddpg":
+        batch = add_agent_targets(batch)
+    for _ in range(3):
+        out = learner.update(batch.clone())
+    assert out["loss_value"] > 0
+
+
+# ---------------------------------------------------------------- configuration
+def test_new_config_fields_are_validated():
+    with pytest.raises(ValueError, match="model.critic"):
+        ModelConfig(critic="gru")
+    with pytest.raises(ValueError, match="model.n_critics"):
+        ModelConfig(n_critics=0)
+    with pytest.raises(ValueError, match="algo.policy_delay"):
+        AlgoConfig(policy_delay=0)
+    with pytest.raises(ValueError, match="algo.n_steps"):
+        AlgoConfig(n_steps=0)
+    with pytest.raises(ValueError, match="algo.ensemble_actor"):
+        AlgoConfig(ensemble_actor="max")
+
+
+def test_exploration_schedule_decays_linearly_to_its_final_value():
+    from omegaconf import OmegaConf
+
+    from trainers.facmac import exploration_sigma
+
+    constant = OmegaConf.create({"exploration_sigma": 0.3, "sigma_final": None, "sigma_decay_iterations": None})
+    assert [exploration_sigma(constant, i) for i in (0, 50)] == [0.3, 0.3]
+    decay = OmegaConf.create({"exploration_sigma": 0.3, "sigma_final": 0.1, "sigma_decay_iterations": 10})
+    assert [round(exploration_sigma(decay, i), 6) for i in (0, 5, 10, 40)] == [0.3, 0.2, 0.1, 0.1]
+
+
+def test_validation_days_are_neither_training_nor_evaluation_days():
+    from local_flex.scenario.sources import DataConfig, load_splits
+    from trainers.facmac import validation_split
+
+    params = SystemParams(n_homes=2)
+    data = DataConfig(train_days=10, eval_days=5)
+    train, evaluation = load_splits(data, params, seed=0)
+    kept, validation = validation_split(data, params, 0, 4, train)
+    assert kept.batch_size[0] == 10 and validation.batch_size[0] == 4
+    price = "price_gbp_per_kwh"
+    for other in (train, evaluation):
+        assert not any(torch.equal(v, o) for v in validation[price] for o in other[price])
+    assert validation_split(data, params, 0, 0, train) == (train, None)
+    csv_like = DataConfig(kind="csv", path="x", train_days=None, eval_days=5)
+    kept, validation = validation_split(csv_like, params, 0, 4, train)
+    assert kept.batch_size[0] == 6 and torch.equal(validation[price], train[price][6:])
