@@ -39,12 +39,12 @@ from local_flex.training.builders import (
     AlgoConfig,
     ModelConfig,
     OptimConfig,
-    add_agent_targets,
     build_actor,
     build_learner,
 )
 from local_flex.training.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from local_flex.training.logger import MetricLogger
+from local_flex.training.losses import LOSSES
 from local_flex.training.replay import DemoMixReplay
 from local_flex.training.setup import (
     EvaluationContext,
@@ -110,7 +110,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     torch.manual_seed(cfg.seed)
     observation = observation_config(OmegaConf.to_container(cfg.observation, resolve=True))
     model, algo = ModelConfig.from_dict(cfg.model), AlgoConfig.from_dict(cfg.algo)
-    if algo.loss == "maddpg":  # MADDPG's centralised critic sees every home's observation (and the joint action)
+    if LOSSES.get(algo.loss).full_state:  # a centralised critic sees every home's observation
         observation = dataclasses.replace(observation, full_state=True)
     optim = OptimConfig.from_dict(cfg.optim)
     dataset = job_dataset(cfg)
@@ -217,7 +217,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             update_start = time.perf_counter()
             for _ in range(cfg.train.updates_per_iteration):
                 sample = replay.sample(batch_days)
-                losses = learner.update(add_agent_targets(sample) if algo.loss == "iddpg" else sample)
+                losses = learner.update(sample)
                 replay.anneal()
                 updates += 1
             metrics.update({f"loss/{k}": v for k, v in losses.items()})

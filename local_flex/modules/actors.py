@@ -14,11 +14,23 @@ from torch import nn
 from torchrl.data import Bounded, TensorSpec
 from torchrl.modules import MLP, TanhModule
 
+from local_flex.registry import Registry
+
 OBS_FORECAST = ("agents", "observation", "forecast")
 OBS_LOCAL = ("agents", "observation", "local")
 ACTOR_PARAM = ("agents", "param")
 ACTION = ("agents", "action")
-ACTOR_KINDS = ("conv", "linear")
+ACTORS: Registry = Registry("model.actor")
+"""The actor's front end over the forecast, by name: ``f(n_channels, horizon, conv_channels) -> (module or None,
+n_features)``; the dense layers follow."""
+ACTORS.add(
+    "conv",  # Conv1d (kernel 3) over the horizon, then dense: the paper's actor
+    lambda n_channels, horizon, conv_channels: (
+        nn.Sequential(nn.Conv1d(n_channels, conv_channels, kernel_size=3, padding=1), nn.ReLU()),
+        conv_channels * horizon,
+    ),
+)
+ACTORS.add("linear", lambda n_channels, horizon, conv_channels: (None, n_channels * horizon))  # the ablation
 
 
 class LocalActorNet(nn.Module):
@@ -31,7 +43,8 @@ class LocalActorNet(nn.Module):
         horizon: forecast length ``H``.
         n_local: local scalars ``k``.
         action_shape: per-home action shape, ``(3,)`` hourly or ``(T, 3)`` day-ahead.
-        kind: ``"conv"`` (Conv1d over the horizon, then dense) or ``"linear"`` (dense only).
+        kind: the front end over the forecast (:data:`ACTORS`): ``"conv"`` (Conv1d over the horizon, then dense)
+            or ``"linear"`` (dense only).
         conv_channels: output channels of the convolution.
         hidden: widths of the dense hidden layers.
     """
@@ -48,16 +61,10 @@ class LocalActorNet(nn.Module):
         hidden: tuple[int, ...] = (500, 500),
     ):
         super().__init__()
-        if kind not in ACTOR_KINDS:
-            raise ValueError(f"actor kind = {kind!r}: must be one of {ACTOR_KINDS}")
         self.kind = kind
         self.action_shape = tuple(action_shape)
-        if kind == "conv":
-            self.conv = nn.Sequential(nn.Conv1d(n_channels, conv_channels, kernel_size=3, padding=1), nn.ReLU())
-            features = conv_channels * horizon + n_local
-        else:
-            self.conv = None
-            features = n_channels * horizon + n_local
+        self.conv, forecast_features = ACTORS.get(kind)(n_channels, horizon, conv_channels)
+        features = forecast_features + n_local
         out = 1
         for d in self.action_shape:
             out *= d

@@ -9,11 +9,15 @@ from torch import nn
 from torchrl.modules import MLP, MultiAgentMLP
 
 from local_flex.modules.actors import ACTION, OBS_FORECAST, OBS_LOCAL
+from local_flex.registry import Registry
 
 CRITIC_INPUT = ("agents", "critic_input")
 AGENT_VALUE = ("agents", "state_action_value")
 JOINT_VALUE = "state_action_value"
-CRITIC_KINDS = ("mlp", "conv")
+CRITICS: Registry = Registry("model.critic")
+"""Per-agent critics by name: ``f(n_homes, n_forecast, horizon, n_local, action_numel, hidden, channels,
+day_ahead) -> TensorDictModule`` writing ``("agents", "state_action_value")``. Registered at the end of the
+module."""
 
 
 class _ConcatObservationAction(nn.Module):
@@ -174,3 +178,17 @@ class CriticEnsemble(TensorDictModuleBase):
         tensordict.set(self.all_key, stacked)
         tensordict.set(self.value_key, stacked.amin(-1))
         return tensordict
+
+
+def _mlp_critic(n_homes, n_forecast, horizon, n_local, action_numel, hidden, channels, day_ahead):
+    return make_agent_critic(n_homes, agent_input_size(n_forecast, horizon, n_local, action_numel), hidden=hidden)
+
+
+def _plan_critic(n_homes, n_forecast, horizon, n_local, action_numel, hidden, channels, day_ahead):
+    if not day_ahead:
+        raise ValueError("model.critic = 'conv' reads a day plan: it needs mode = day_ahead")
+    return make_plan_critic(n_forecast, horizon, n_local, channels=channels, hidden=hidden)
+
+
+CRITICS.add("mlp", _mlp_critic)  # dense on the flattened observation and action
+CRITICS.add("conv", _plan_critic)  # day-ahead: Conv1d over the hours of the plan (PlanCriticNet)

@@ -8,8 +8,10 @@ from torch import nn
 from torchrl.modules.models.multiagent import Mixer, QMixer, VDNMixer
 
 from local_flex.modules.critics import AGENT_VALUE, JOINT_VALUE
+from local_flex.registry import Registry
 
-MIXER_KINDS = ("qmix", "qmix_hyper2", "vdn", "vdn_mean")
+MIXERS: Registry = Registry("model.mixer")
+"""Mixer builders by name: ``f(state_size, n_agents, embed_dim, hyper_hidden, device) -> TensorDictModule``."""
 
 
 class HyperQMixer(Mixer):
@@ -65,18 +67,39 @@ class MeanMixer(Mixer):
         return chosen_action_value.mean(dim=-2)
 
 
+def _state_mixer(mixer) -> TensorDictModule:
+    return TensorDictModule(mixer, in_keys=[AGENT_VALUE, "state"], out_keys=[JOINT_VALUE])
+
+
+MIXERS.add(
+    "qmix",
+    lambda state_size, n, embed_dim, hyper_hidden, device: _state_mixer(
+        QMixer(state_shape=(state_size,), mixing_embed_dim=embed_dim, n_agents=n, device=device)
+    ),
+)
+MIXERS.add(
+    "qmix_hyper2",
+    lambda state_size, n, embed_dim, hyper_hidden, device: _state_mixer(
+        HyperQMixer(state_size, n, embed_dim=embed_dim, hyper_hidden=hyper_hidden, device=device)
+    ),
+)
+MIXERS.add(
+    "vdn",
+    lambda state_size, n, embed_dim, hyper_hidden, device: TensorDictModule(
+        VDNMixer(n, device=device), in_keys=[AGENT_VALUE], out_keys=[JOINT_VALUE]
+    ),
+)
+MIXERS.add(
+    "vdn_mean",
+    lambda state_size, n, embed_dim, hyper_hidden, device: TensorDictModule(
+        MeanMixer(n, device=device), in_keys=[AGENT_VALUE], out_keys=[JOINT_VALUE]
+    ),
+)
+
+
 def make_mixer(
     kind: str, state_size: int, n_agents: int, *, embed_dim: int = 64, hyper_hidden: int = 64, device=None
 ) -> TensorDictModule:
-    """``("agents", "state_action_value")`` and ``"state"`` -> ``"state_action_value"`` (Q_tot)."""
-    if kind == "qmix":
-        mixer = QMixer(state_shape=(state_size,), mixing_embed_dim=embed_dim, n_agents=n_agents, device=device)
-    elif kind == "qmix_hyper2":
-        mixer = HyperQMixer(state_size, n_agents, embed_dim=embed_dim, hyper_hidden=hyper_hidden, device=device)
-    elif kind == "vdn":
-        return TensorDictModule(VDNMixer(n_agents, device=device), in_keys=[AGENT_VALUE], out_keys=[JOINT_VALUE])
-    elif kind == "vdn_mean":
-        return TensorDictModule(MeanMixer(n_agents, device=device), in_keys=[AGENT_VALUE], out_keys=[JOINT_VALUE])
-    else:
-        raise ValueError(f"mixer kind = {kind!r}: must be one of {MIXER_KINDS}")
-    return TensorDictModule(mixer, in_keys=[AGENT_VALUE, "state"], out_keys=[JOINT_VALUE])
+    """``("agents", "state_action_value")`` (and ``"state"``) -> ``"state_action_value"`` (Q_tot), from
+    :data:`MIXERS` (``qmix``, ``qmix_hyper2``, ``vdn``: the sum, ``vdn_mean``: the mean over homes)."""
+    return MIXERS.get(kind)(state_size, n_agents, embed_dim, hyper_hidden, device)

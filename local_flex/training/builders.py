@@ -7,31 +7,22 @@ field); the trainer passes each builder the specs and config it needs, nothing m
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
-from torchrl.objectives import SoftUpdate, ValueEstimators
+from torchrl.objectives import LossModule, SoftUpdate, ValueEstimators
 
 from local_flex.envs.flex_env import FlexEnv
-from local_flex.modules.actors import ACTOR_KINDS, make_actor
-from local_flex.modules.critics import (
-    AGENT_VALUE,
-    CRITIC_KINDS,
-    JOINT_VALUE,
-    CriticEnsemble,
-    agent_input_size,
-    make_agent_critic,
-    make_central_critic,
-    make_plan_critic,
-)
-from local_flex.modules.mixers import MIXER_KINDS, make_mixer
-from local_flex.objectives.facmac import ENSEMBLE_ACTOR, FACMACLoss
+from local_flex.modules.actors import ACTORS, make_actor
+from local_flex.modules.critics import CRITICS, CriticEnsemble
+from local_flex.modules.mixers import MIXERS
+from local_flex.objectives.facmac import ENSEMBLE_ACTOR
+from local_flex.training.losses import LOSSES, no_change
 
-LOSS_KINDS = ("facmac", "maddpg", "iddpg")
 REWARDS = ("savings", "cost")
 
 
@@ -66,16 +57,13 @@ class ModelConfig:
     hyper_hidden: int = 64
 
     def __post_init__(self):
-        if self.actor not in ACTOR_KINDS:
-            raise ValueError(f"model.actor = {self.actor!r}: must be one of {ACTOR_KINDS}")
-        if self.critic not in CRITIC_KINDS:
-            raise ValueError(f"model.critic = {self.critic!r}: must be one of {CRITIC_KINDS}")
+        ACTORS.check(self.actor)
+        CRITICS.check(self.critic)
         if self.n_critics < 1:
             raise ValueError(f"model.n_critics = {self.n_critics!r}: must be >= 1")
         if self.critic_channels < 1:
             raise ValueError(f"model.critic_channels = {self.critic_channels!r}: must be >= 1")
-        if self.mixer not in MIXER_KINDS:
-            raise ValueError(f"model.mixer = {self.mixer!r}: must be one of {MIXER_KINDS}")
+        MIXERS.check(self.mixer)
         for name in ("conv_channels", "mixer_embed_dim", "hyper_hidden"):
             if getattr(self, name) < 1:
                 raise ValueError(f"model.{name} = {getattr(self, name)!r}: must be >= 1")
@@ -120,8 +108,7 @@ class AlgoConfig:
             raise ValueError(f"algo.ensemble_actor = {self.ensemble_actor!r}: must be one of {ENSEMBLE_ACTOR}")
         if self.reward not in REWARDS:
             raise ValueError(f"algo.reward = {self.reward!r}: must be one of {REWARDS}")
-        if self.loss not in LOSS_KINDS:
-            raise ValueError(f"algo.loss = {self.loss!r}: must be one of {LOSS_KINDS}")
+        LOSSES.check(self.loss)
         if not 0.0 <= self.gamma <= 1.0:
             raise ValueError(f"algo.gamma = {self.gamma!r}: must lie in [0, 1]")
         if not 0.0 < self.tau <= 1.0:
@@ -156,16 +143,19 @@ class Learner:
     """What the training loop needs: the actor, the loss, the target updater and one optimiser per group."""
 
     actor: TensorDictSequential
-    loss: FACMACLoss
+    loss: LossModule
     target_updater: SoftUpdate
     optimizers: dict[str, torch.optim.Optimizer] = field(default_factory=dict)
     grad_clip_norm: float | None = None
     policy_delay: int = 1
     """The actor steps (and the targets move) on every ``policy_delay``-th update; the critic on every update."""
     updates: int = 0
+    batch_hook: Callable[[TensorDictBase], TensorDictBase] = no_change
+    """Prepares a sampled batch for the loss (:class:`~local_flex.training.losses.LossEntry`)."""
 
     def update(self, batch: TensorDictBase) -> dict[str, float]:
         """One gradient step on the critic and, every ``policy_delay``-th call, on the actor and the targets."""
+        batch = self.batch_hook(batch)
         actor_step = self.updates % self.policy_delay == 0
         self.updates += 1
         if actor_step:
@@ -219,73 +209,29 @@ def build_actor(env: FlexEnv, model: ModelConfig) -> TensorDictSequential:
 
 
 def build_value(env: FlexEnv, model: ModelConfig, algo: AlgoConfig) -> TensorDictModuleBase:
-    """The value network of ``algo.loss``: FACMAC's per-agent critic and mixer (``Q_tot``), MADDPG's centralised
-    critic on ``state_full`` and the joint action, or IDDPG's per-agent critic; ``model.n_critics`` copies of it
-    in a :class:`CriticEnsemble` when > 1."""
-    obs = env.observations
-    n = env.n_homes
-    action_numel = int(env.full_action_spec_unbatched["agents", "action"].shape[1:].numel())
-
-    def one() -> TensorDictModuleBase:
-        if algo.loss == "maddpg":
-            if not env.observation_config.full_state:
-                raise ValueError("algo.loss = 'maddpg' needs observation.full_state = true (the critic's state)")
-            return make_central_critic(
-                n * obs.state_size, n * action_numel, hidden=model.critic_hidden, state_key="state_full"
-            )
-        if model.critic == "conv":
-            if env.mode != "day_ahead":
-                raise ValueError("model.critic = 'conv' reads a day plan: it needs mode = day_ahead")
-            value = make_plan_critic(
-                obs.n_forecast, obs.horizon, obs.n_local, channels=model.critic_channels, hidden=model.critic_hidden
-            )
-        else:
-            agent_inputs = agent_input_size(obs.n_forecast, obs.horizon, obs.n_local, action_numel)
-            value = make_agent_critic(n, agent_inputs, hidden=model.critic_hidden)
-        if algo.loss == "facmac":
-            mixer = make_mixer(
-                model.mixer, obs.state_size, n, embed_dim=model.mixer_embed_dim, hyper_hidden=model.hyper_hidden
-            )
-            value = TensorDictSequential(value, mixer)
-        return value
-
+    """The value network of ``algo.loss`` (:data:`~local_flex.training.losses.LOSSES`); ``model.n_critics`` copies
+    of it in a :class:`CriticEnsemble` when > 1."""
+    entry = LOSSES.get(algo.loss)
     if model.n_critics > 1:
-        key = AGENT_VALUE if algo.loss == "iddpg" else JOINT_VALUE
-        return CriticEnsemble([one() for _ in range(model.n_critics)], value_key=key).to(env.device)
-    return one().to(env.device)
+        members = [entry.value(env, model, algo) for _ in range(model.n_critics)]
+        return CriticEnsemble(members, value_key=entry.value_key).to(env.device)
+    return entry.value(env, model, algo).to(env.device)
 
 
 def build_learner(
     env: FlexEnv, actor: TensorDictSequential, model: ModelConfig, algo: AlgoConfig, optim: OptimConfig
 ) -> Learner:
-    """Critic (and mixer) for ``algo.loss``, the loss, soft target updates and the two Adam optimisers.
+    """The value network, the loss (with its keys and batch hook), soft target updates and the two Adam optimisers
+    of ``algo.loss``.
 
-    The three methods share :class:`FACMACLoss` and every option of ``algo`` (hysteresis, twin critics, smoothing,
-    delays, the supervised term); only the value network differs: FACMAC's per-agent critic and mixer, MADDPG's
-    centralised critic, IDDPG's per-agent critics each regressing the shared reward.
+    FACMAC, MADDPG and IDDPG share :class:`~local_flex.objectives.facmac.FACMACLoss` and every option of ``algo``
+    (hysteresis, twin critics, smoothing, delays, the supervised term); only the value network differs.
     """
+    entry = LOSSES.get(algo.loss)
     value = build_value(env, model, algo)
-    loss = FACMACLoss(
-        actor,
-        value,
-        hysteresis_beta=algo.hysteresis_beta,
-        action_l2=algo.action_l2,
-        supervised_coef=algo.supervised_coef,
-        q_filter=algo.q_filter,
-        loss_function=algo.loss_function,
-        ensemble_actor=algo.ensemble_actor,
-        target_policy_noise=algo.target_policy_noise,
-        target_noise_clip=algo.target_noise_clip,
-        action_spec=env.full_action_spec_unbatched["agents", "action"],
-    )
-    if algo.loss == "iddpg":
-        # Independent critics: every home's Q_i regresses the shared reward (copied to every home).
-        loss.set_keys(
-            state_action_value=AGENT_VALUE,
-            reward=("agents", "reward"),
-            done=("agents", "done"),
-            terminated=("agents", "terminated"),
-        )
+    loss = entry.make_loss(actor, value, algo, env.full_action_spec_unbatched["agents", "action"])
+    if entry.keys:
+        loss.set_keys(**entry.keys)
     loss.make_value_estimator(ValueEstimators.TD0, gamma=algo.gamma)
     actor_params = list(loss.actor_network_params.flatten_keys().values())
     value_params = list(loss.value_network_params.flatten_keys().values())
@@ -294,16 +240,11 @@ def build_learner(
         "critic": torch.optim.Adam(value_params, lr=optim.critic_lr, eps=optim.adam_eps),
     }
     return Learner(
-        actor, loss, SoftUpdate(loss, tau=algo.tau), optimizers, optim.grad_clip_norm, policy_delay=algo.policy_delay
+        actor,
+        loss,
+        SoftUpdate(loss, tau=algo.tau),
+        optimizers,
+        optim.grad_clip_norm,
+        policy_delay=algo.policy_delay,
+        batch_hook=entry.batch_hook,
     )
-
-
-def add_agent_targets(batch: TensorDictBase) -> TensorDictBase:
-    """Copy the shared reward and done flags to every home (``("next", "agents", k)``) for independent critics."""
-    nxt = batch.get("next")
-    agents = nxt.get("agents")
-    n = agents.batch_size[-1]
-    for key in ("reward", "done", "terminated"):
-        value = nxt.get(key)
-        agents.set(key, value.unsqueeze(-2).expand(*value.shape[:-1], n, value.shape[-1]))
-    return batch

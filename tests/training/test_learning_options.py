@@ -266,16 +266,12 @@ def test_maddpg_critic_sees_every_home_and_the_joint_action():
 
 @pytest.mark.parametrize("loss_kind", ["facmac", "maddpg", "iddpg"])
 def test_every_method_takes_the_td3_options(loss_kind):
-    from local_flex.training.builders import add_agent_targets
-
     torch.manual_seed(0)
     env = make_env(full_state=loss_kind == "maddpg")
     model = ModelConfig(actor_hidden=(16,), critic_hidden=(16,), mixer_embed_dim=4, n_critics=2)
     algo = AlgoConfig(loss=loss_kind, policy_delay=2, ensemble_actor="mean")
     learner = build_learner(env, small_actor(env), model, algo, OptimConfig())
     batch = mark(transitions(env, learner.actor, 1), demo=False)
-    if loss_kind == "iddpg":
-        batch = add_agent_targets(batch)
     for _ in range(3):
         out = learner.update(batch.clone())
     assert out["loss_value"] > 0
