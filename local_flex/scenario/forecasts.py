@@ -32,10 +32,30 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from local_flex.physics import ev
+from local_flex.registry import Registry
 from local_flex.scenario import schema
 from local_flex.scenario.params import ParameterError, SystemParams
 
-KINDS = ("perfect", "persistence", "noisy", "realistic")
+
+@dataclass(frozen=True)
+class Forecaster:
+    """How a forecaster tells each kind of series: ``"truth"``, ``"persistence"`` or ``"noisy"``.
+
+    Attributes:
+        weather: carbon intensity, outdoor temperature and solar gain (the import price is always known).
+        homes: the home's own demand, PV and trip energy.
+    """
+
+    weather: str
+    homes: str
+
+
+FORECASTERS: Registry[Forecaster] = Registry("forecast.kind")
+FORECASTERS.add("perfect", Forecaster(weather="truth", homes="truth"))
+FORECASTERS.add("persistence", Forecaster(weather="persistence", homes="persistence"))
+FORECASTERS.add("noisy", Forecaster(weather="noisy", homes="noisy"))
+FORECASTERS.add("realistic", Forecaster(weather="noisy", homes="persistence"))
+KINDS = tuple(FORECASTERS.names())
 EV_PLANS = ("known", "times_known")
 _REPAIR_STEPS = 30
 """Halvings of an infeasible forecast trip before it becomes no trip."""
@@ -62,8 +82,8 @@ class ForecastConfig:
     ev_plan: str = "times_known"
 
     def __post_init__(self) -> None:
-        if self.kind not in KINDS:
-            raise ParameterError(f"forecast.kind = {self.kind!r}: must be one of {KINDS}")
+        if self.kind not in FORECASTERS:
+            raise ParameterError(f"forecast.kind = {self.kind!r}: must be one of {FORECASTERS.names()}")
         if self.lag_days not in (1, 7):
             raise ParameterError(f"forecast.lag_days = {self.lag_days!r}: must be 1 or 7")
         for name in ("carbon_mape", "t_out_sigma_k", "home_mape"):
@@ -148,39 +168,37 @@ def apply_forecast(scenario: TensorDictBase, params: SystemParams, config: Forec
         seed: seed of the noisy forecasts.
     """
     out = scenario.exclude(schema.FORECAST)
-    if config.kind == "perfect":
+    rules = FORECASTERS.get(config.kind)
+    if rules.weather == rules.homes == "truth":
         return out
     f64 = torch.float64
     homes = scenario.get(schema.HOMES)
     g = torch.Generator().manual_seed(int(seed) + 7_919)
     lag = lagged_days(_dates(scenario), config.lag_days)
-    noisy_weather = config.kind in ("noisy", "realistic")
-    noisy_homes = config.kind == "noisy"
 
-    def system(key: str) -> torch.Tensor:
-        x = scenario.get(key).to(f64)
-        if key == schema.PRICE:
-            return x  # a day-ahead tariff: known before the day
-        if not noisy_weather:
-            return x[lag]
-        if key == schema.CARBON:
-            return _noisy_relative(x, config.carbon_mape, g)
-        if key == schema.T_OUT:
-            return _noisy_temperature(x, config.t_out_sigma_k, g)
-        return _noisy_relative(x, config.carbon_mape, g)  # solar gain: as uncertain as the sky
+    def told(x: torch.Tensor, how: str, noisy) -> torch.Tensor:
+        return {"truth": lambda: x, "persistence": lambda: x[lag], "noisy": lambda: noisy(x)}[how]()
 
-    forecast = {key: system(key) for key in schema.FORECAST_SYSTEM_SERIES}
-    own = {}
-    for key in (schema.DEMAND, schema.PV):
-        x = homes.get(key).to(f64)
-        own[key] = _noisy_relative(x, config.home_mape, g) if noisy_homes else x[lag]
+    def relative(mape: float):
+        return lambda x: _noisy_relative(x, mape, g)
+
+    weather_noise = {
+        schema.CARBON: relative(config.carbon_mape),
+        schema.T_OUT: lambda x: _noisy_temperature(x, config.t_out_sigma_k, g),
+        schema.SOLAR: relative(config.carbon_mape),  # solar gain: as uncertain as the sky
+    }
+    forecast = {schema.PRICE: scenario.get(schema.PRICE).to(f64)}  # a day-ahead tariff: known before the day
+    for key, noise in weather_noise.items():
+        forecast[key] = told(scenario.get(key).to(f64), rules.weather, noise)
+    own = {
+        key: told(homes.get(key).to(f64), rules.homes, relative(config.home_mape)) for key in (schema.DEMAND, schema.PV)
+    }
     plugged = homes.get(schema.EV_PLUGGED)
     driving = homes.get(schema.EV_DRIVING).to(f64)
     if config.ev_plan == "known":
         own[schema.EV_PLUGGED], own[schema.EV_DRIVING] = plugged.clone(), driving.clone()
     else:
-        total = driving.sum(-1)
-        trip = _noisy_relative(total, config.home_mape, g) if noisy_homes else total[lag]
+        trip = told(driving.sum(-1), rules.homes, relative(config.home_mape))
         own[schema.EV_PLUGGED] = plugged.clone()
         own[schema.EV_DRIVING] = _trip_plan(plugged.bool(), trip, params)
     dtype = scenario.get(schema.PRICE).dtype

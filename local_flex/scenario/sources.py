@@ -19,6 +19,7 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 
+from local_flex.registry import Registry
 from local_flex.scenario.csv_loader import EV_SOURCES, TIMESTAMP_CONVENTIONS, read_csv_data
 from local_flex.scenario.forecasts import ForecastConfig, apply_forecast
 from local_flex.scenario.gb2021 import default_gb2021_dir, load_gb2021
@@ -26,7 +27,6 @@ from local_flex.scenario.generator import DAYS_PER_YEAR, generate_scenario
 from local_flex.scenario.params import ParameterError, SystemParams
 from local_flex.scenario.selection import scenario_dates, stratified_days
 
-KINDS = ("generator", "csv", "gb2021")
 SELECTIONS = ("last", "stratified")
 DEFAULT_N_HOMES = 10
 """Fleet size of the generator and the GB 2021 series when the job does not set one."""
@@ -75,8 +75,8 @@ class DataConfig:
     ev: str = "auto"
 
     def __post_init__(self) -> None:
-        if self.kind not in KINDS:
-            raise ParameterError(f"data.kind = {self.kind!r}: must be one of {KINDS}")
+        if self.kind not in DATA_SOURCES:
+            raise ParameterError(f"data.kind = {self.kind!r}: must be one of {DATA_SOURCES.names()}")
         if self.train_days is not None and (
             isinstance(self.train_days, bool) or not isinstance(self.train_days, int) or self.train_days < 1
         ):
@@ -171,6 +171,70 @@ def _split(data: DataConfig, days: TensorDictBase, seed: int):
     return pick(train), pick(validation), pick(evaluation)
 
 
+DATA_SOURCES: Registry = Registry("data.kind")
+"""Data sources by name: ``f(data, system, n_homes, seed, forecast) -> Dataset`` (float64 on the CPU)."""
+
+
+@DATA_SOURCES.register("csv")
+def _csv_source(data: DataConfig, system, n_homes, seed: int, forecast: ForecastConfig) -> Dataset:
+    folder = Path(data.path)
+    attributes = folder / data.attributes_file if data.attributes_file else None
+    csv = read_csv_data(
+        folder / data.system_file,
+        folder / data.homes_file,
+        attributes_csv=attributes,
+        timestamps=data.timestamps,
+        currency=data.currency,
+    )
+    if n_homes is not None and n_homes != csv.n_homes:
+        raise ParameterError(
+            f"n_homes = {n_homes} but {csv.names[1]} has {csv.n_homes} homes; leave n_homes unset (null) to take the "
+            "fleet from the data"
+        )
+    overrides = csv.parameter_overrides()
+    if data.ev == "none":
+        overrides["ev.e_capacity_kwh"] = [0.0] * csv.n_homes
+    params = system_parameters(system, csv.n_homes, overrides)
+    days = csv.scenario(params, ev=data.ev, seed=seed, dtype=torch.float64)
+    splits = _split(data, apply_forecast(days, params, forecast, seed), seed)
+    return Dataset(params, *splits, csv.currency, csv.home_ids, overrides)
+
+
+@DATA_SOURCES.register("gb2021")
+def _gb2021_source(data: DataConfig, system, n_homes, seed: int, forecast: ForecastConfig) -> Dataset:
+    params = system_parameters(system, DEFAULT_N_HOMES if n_homes is None else n_homes)
+    folder = data.path or default_gb2021_dir()
+    if folder is None:
+        raise FileNotFoundError(
+            "data=gb2021: no data folder; set data.path or $LOCAL_FLEX_GB2021_DIR to the gb-2021 folder"
+        )
+    needed = None
+    if data.train_days is not None and data.eval_days != "all" and data.selection == "last":
+        needed = data.train_days + data.val_days + data.eval_days
+    days = load_gb2021(
+        params, data_dir=folder, n_days=needed, first_day_of_year=data.first_day_of_year, seed=seed, dtype=torch.float64
+    )
+    return Dataset(params, *_split(data, apply_forecast(days, params, forecast, seed), seed))
+
+
+@DATA_SOURCES.register("generator")
+def _generator_source(data: DataConfig, system, n_homes, seed: int, forecast: ForecastConfig) -> Dataset:
+    params = system_parameters(system, DEFAULT_N_HOMES if n_homes is None else n_homes)
+
+    def generated(n_days: int, seed_: int, start: int) -> TensorDict:
+        days = generate_scenario(params, n_days, seed_, start_day_of_year=start % DAYS_PER_YEAR, dtype=torch.float64)
+        return apply_forecast(days, params, forecast, seed_)
+
+    first = data.first_day_of_year
+    n_train = GENERATOR_TRAIN_DAYS if data.train_days is None else data.train_days
+    train = generated(n_train, seed, first)
+    evaluation = generated(data.eval_days, seed + EVAL_SEED_OFFSET, first + n_train)
+    validation = None
+    if data.val_days:
+        validation = generated(data.val_days, seed + VAL_SEED_OFFSET, first + n_train + data.eval_days)
+    return Dataset(params, train, validation, evaluation)
+
+
 def load_dataset(
     data: DataConfig,
     system: Mapping[str, Any],
@@ -184,7 +248,7 @@ def load_dataset(
     """The days of ``data`` for the system of ``system`` (a mapping of parameter groups), split (module docstring).
 
     Args:
-        data: where the days come from.
+        data: where the days come from (``data.kind``: a :data:`DATA_SOURCES` entry).
         system: the ``system`` parameter groups (as in ``configs/system``).
         n_homes: the fleet size; ``None``: the data's (CSV) or :data:`DEFAULT_N_HOMES`. For CSV data a number that
             differs from the file's homes is an error naming both.
@@ -193,64 +257,9 @@ def load_dataset(
         dtype: floating dtype of the series.
         device: device of the returned TensorDicts.
     """
-    forecast = forecast or ForecastConfig()
-    if data.kind == "csv":
-        folder = Path(data.path)
-        attributes = folder / data.attributes_file if data.attributes_file else None
-        csv = read_csv_data(
-            folder / data.system_file,
-            folder / data.homes_file,
-            attributes_csv=attributes,
-            timestamps=data.timestamps,
-            currency=data.currency,
-        )
-        if n_homes is not None and n_homes != csv.n_homes:
-            raise ParameterError(
-                f"n_homes = {n_homes} but {csv.names[1]} has {csv.n_homes} homes; leave n_homes unset (null) to "
-                "take the fleet from the data"
-            )
-        overrides = csv.parameter_overrides()
-        if data.ev == "none":
-            overrides["ev.e_capacity_kwh"] = [0.0] * csv.n_homes
-        params = system_parameters(system, csv.n_homes, overrides)
-        days = csv.scenario(params, ev=data.ev, seed=seed, dtype=torch.float64)
-        train, validation, evaluation = _split(data, apply_forecast(days, params, forecast, seed), seed)
-        return Dataset(
-            params, *_cast(dtype, device, train, validation, evaluation), csv.currency, csv.home_ids, overrides
-        )
-    params = system_parameters(system, DEFAULT_N_HOMES if n_homes is None else n_homes)
-    if data.kind == "gb2021":
-        folder = data.path or default_gb2021_dir()
-        if folder is None:
-            raise FileNotFoundError(
-                "data=gb2021: no data folder; set data.path or $LOCAL_FLEX_GB2021_DIR to the gb-2021 folder"
-            )
-        needed = None
-        if data.train_days is not None and data.eval_days != "all" and data.selection == "last":
-            needed = data.train_days + data.val_days + data.eval_days
-        days = load_gb2021(
-            params,
-            data_dir=folder,
-            n_days=needed,
-            first_day_of_year=data.first_day_of_year,
-            seed=seed,
-            dtype=torch.float64,
-        )
-        train, validation, evaluation = _split(data, apply_forecast(days, params, forecast, seed), seed)
-        return Dataset(params, *_cast(dtype, device, train, validation, evaluation))
-
-    def generated(n_days: int, seed_: int, start: int) -> TensorDict:
-        days = generate_scenario(params, n_days, seed_, start_day_of_year=start % DAYS_PER_YEAR, dtype=torch.float64)
-        return apply_forecast(days, params, forecast, seed_)
-
-    first = data.first_day_of_year
-    n_train = GENERATOR_TRAIN_DAYS if data.train_days is None else data.train_days
-    train = generated(n_train, seed, first)
-    evaluation = generated(data.eval_days, seed + EVAL_SEED_OFFSET, first + n_train)
-    validation = None
-    if data.val_days:
-        validation = generated(data.val_days, seed + VAL_SEED_OFFSET, first + n_train + data.eval_days)
-    return Dataset(params, *_cast(dtype, device, train, validation, evaluation))
+    dataset = DATA_SOURCES.get(data.kind)(data, system, n_homes, seed, forecast or ForecastConfig())
+    train, validation, evaluation = _cast(dtype, device, dataset.train, dataset.validation, dataset.evaluation)
+    return dataclasses.replace(dataset, train=train, validation=validation, evaluation=evaluation)
 
 
 def _cast(dtype: torch.dtype, device, *splits: TensorDict | None) -> tuple[TensorDict | None, ...]:
