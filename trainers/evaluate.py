@@ -7,32 +7,34 @@
 information setting (forecaster) are used, and its action columns are matched to the fleet's devices by name.
 Without a policy the comfort-matched baseline is the reported method and ``data.eval_days=all`` evaluates every
 day. Writes ``results.json`` and ``example_day.png`` (price, consumption, EV energy and indoor temperature of one
-day) in the run folder. Every setting is in ``configs/evaluate.yaml``.
+day) in the run folder. Every setting is a key of the config (``--help`` lists them).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from pathlib import Path
 
 import hydra
 import torch
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
+from local_flex.config import Settings, register_configs
 from local_flex.evaluation import BaselinePolicy, EvaluationReport, baseline_summaries
 from local_flex.evaluation import figures as figs
 from local_flex.evaluation.evaluate import dates_of, evaluate_policy, forecast_informed_summary, optimum_summary
 from local_flex.execution import HomeController
-from local_flex.io import atomic_write_json
 from local_flex.scenario import schema
 from local_flex.scenario.forecasts import ForecastConfig
-from local_flex.scenario.sources import DataConfig, load_dataset
+from local_flex.scenario.sources import load_dataset
 from local_flex.system import compile_system
+from local_flex.training import runs
 
 log = logging.getLogger(__name__)
-DTYPES = {"float32": torch.float32, "float64": torch.float64}
+JOB = "evaluate"
+FORECAST_FIELDS = {f.name for f in dataclasses.fields(ForecastConfig)}
 
 
 def actor_file(policy: str) -> Path:
@@ -45,27 +47,22 @@ def actor_file(policy: str) -> Path:
     return path
 
 
-def evaluate(cfg: DictConfig, out_dir: Path) -> dict:
+def task(s: Settings, context: runs.JobContext) -> dict:
     """The job: load the days, evaluate, print the table, write ``results.json`` and ``example_day.png``."""
     start = time.perf_counter()
-    dtype = DTYPES[cfg.dtype]
-    controller = HomeController.load(actor_file(cfg.policy)) if cfg.policy else None
-    forecast_cfg = OmegaConf.to_container(cfg.forecast, resolve=True)
-    if controller is not None and not cfg.override_information:
-        forecast_cfg = {**forecast_cfg, **dict(controller.spec.information)}  # what the actor was trained to read
-    forecast = ForecastConfig(**forecast_cfg)
-    dataset = load_dataset(
-        DataConfig.from_dict(OmegaConf.to_container(cfg.data, resolve=True)),
-        OmegaConf.to_container(cfg.system, resolve=True),
-        cfg.n_homes,
-        cfg.seed,
-        forecast,
-        dtype=dtype,
-    )
+    controller = HomeController.load(actor_file(s.policy)) if s.policy else None
+    forecast = s.forecast
+    if controller is not None and not s.override_information:
+        # What the actor was trained to read (fields of older actor files that no longer exist are dropped).
+        trained = {k: v for k, v in dict(controller.spec.information).items() if k in FORECAST_FIELDS}
+        forecast = dataclasses.replace(forecast, **trained)
+    dataset = load_dataset(s.data, s.system, s.n_homes, s.seed, forecast, dtype=s.dtype)
+    context.locate(dataset.params.n_homes, s.name or ("policy" if controller is not None else "baselines"))
+    run = context.open()
     params, days = dataset.params, dataset.evaluation
-    inflexible, comfort = baseline_summaries(days, params, dtype=dtype, device=cfg.device)
-    optimum = optimum_summary(days, params) if cfg.optimum else None
-    informed = forecast_informed_summary(days, params) if cfg.optimum and schema.FORECAST in days.keys() else None
+    inflexible, comfort = baseline_summaries(days, params, dtype=s.dtype, device=s.device)
+    optimum = optimum_summary(days, params) if s.optimum else None
+    informed = forecast_informed_summary(days, params) if s.optimum and schema.FORECAST in days.keys() else None
     env_actions = compile_system(params).action_names
     if controller is not None:
         spec = controller.spec
@@ -79,9 +76,9 @@ def evaluate(cfg: DictConfig, out_dir: Path) -> dict:
             baselines=(inflexible, comfort),
             forecast_informed=informed,
             currency=dataset.currency,
-            name=cfg.name or "policy",
-            dtype=dtype,
-            device=cfg.device,
+            name=s.name or "policy",
+            dtype=s.dtype,
+            device=s.device,
         )
     else:
         report = EvaluationReport(
@@ -94,28 +91,25 @@ def evaluate(cfg: DictConfig, out_dir: Path) -> dict:
             currency=dataset.currency,
         )
     print(report.table())
-    figure = example_day_figure(cfg, dataset, controller, out_dir / "example_day.png")
-    results = {
-        "config": OmegaConf.to_container(cfg, resolve=True),
-        "information": forecast_cfg,
-        "policy": str(actor_file(cfg.policy)) if cfg.policy else None,
+    figure = example_day_figure(s, dataset, controller, run.path / "example_day.png")
+    return {
+        "method": s.name or ("policy" if controller is not None else "comfort_matched"),
+        "information": forecast.kind,
+        "forecast": dataclasses.asdict(forecast),
+        "policy": str(actor_file(s.policy)) if s.policy else None,
         "report": report.to_dict(),
         "days": {"count": int(days.batch_size[0]), "dates": dates_of(days)},
         "home_ids": dataset.home_ids,
         "n_homes": params.n_homes,
-        "threads": torch.get_num_threads(),
         "wall_clock_s": time.perf_counter() - start,
         "example_day_png": str(figure),
     }
-    path = atomic_write_json(out_dir / cfg.results_file, results)
-    log.info("results written to %s", path)
-    return results
 
 
-def example_day_figure(cfg: DictConfig, dataset, controller, path: Path) -> Path:
-    """The PNG of one evaluation day (``cfg.example_day``): the baselines, the policy (if any) and its comfort."""
+def example_day_figure(s: Settings, dataset, controller, path: Path) -> Path:
+    """The PNG of one evaluation day (``example_day``): the baselines, the policy (if any) and its comfort."""
     days = dataset.evaluation
-    index = min(int(cfg.example_day), int(days.batch_size[0]) - 1)
+    index = min(s.example_day, int(days.batch_size[0]) - 1)
     day = days[index : index + 1]
     params = dataset.params
     policies = {
@@ -124,7 +118,7 @@ def example_day_figure(cfg: DictConfig, dataset, controller, path: Path) -> Path
     }
     if controller is not None:
         actions = compile_system(params).action_names
-        policies[cfg.name or "policy"] = (
+        policies[s.name or "policy"] = (
             controller.policy_for(actions),
             controller.spec.mode,
             controller.spec.observation(),
@@ -148,10 +142,13 @@ def example_day_figure(cfg: DictConfig, dataset, controller, path: Path) -> Path
     )
 
 
-@hydra.main(config_path="../configs", config_name="evaluate", version_base=None)
+register_configs()
+
+
+@hydra.main(config_path="pkg://configs", config_name=JOB, version_base=None)
 def main(cfg: DictConfig) -> dict:
-    return evaluate(cfg, Path(HydraConfig.get().runtime.output_dir))
+    return runs.main(JOB, task, cfg)
 
 
 if __name__ == "__main__":
-    main()
+    runs.cli(JOB, main)

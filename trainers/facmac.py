@@ -1,9 +1,10 @@
 """Train FACMAC (or the MADDPG / IDDPG comparators) on the residential energy system: ``python -m trainers.facmac``.
 
-Reads top-down: seed -> scenario (training, validation and held-out evaluation days, with what the homes are told)
--> env -> modules -> loss -> demonstrations and replay -> loop (collect, update, validate, checkpoint) -> the optima
-of the validation and evaluation days (and the forecast-informed reference) -> final evaluation and results JSON.
-Every hyperparameter is in ``configs/facmac.yaml``.
+Reads top-down: days (training, validation and held-out evaluation, with what the homes are told) -> the run
+folder -> env -> modules -> loss -> demonstrations and replay -> resume -> loop (collect, update, validate,
+checkpoint) -> the optima of the validation and evaluation days (and the forecast-informed reference) -> final
+evaluation, ``actor.pt`` and the results JSON. Every hyperparameter is a key of the config (``--help`` lists them;
+``configs/facmac.yaml`` holds what this job changes).
 
 The solver is called during training only for demonstrations (``replay.demo_days > 0``): the validation curve is
 recorded in GBP during training and turned into fractions of the optimum afterwards, when the optima of the
@@ -15,70 +16,68 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-from pathlib import Path
 
 import hydra
 import torch
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from tensordict.nn import TensorDictSequential
 from torchrl.envs import TransformedEnv
 from tqdm import tqdm
 
+from local_flex.config import Settings, register_configs
 from local_flex.envs import FlexEnv
 from local_flex.envs.transforms import SavingsReward
 from local_flex.evaluation.evaluate import forecast_informed_summary, optimum_summary
 from local_flex.evaluation.metrics import savings_per_home_month
 from local_flex.evaluation.policies import PlanPolicy
-from local_flex.execution import ActorSpec, save_actor
-from local_flex.io import atomic_write_bytes, atomic_write_json
+from local_flex.execution import save_actor
 from local_flex.modules.exploration import GaussianExploration
 from local_flex.objectives.returns import multi_step
 from local_flex.scenario import schema
-from local_flex.training.builders import (
-    AlgoConfig,
-    ModelConfig,
-    OptimConfig,
-    build_actor,
-    build_learner,
-)
-from local_flex.training.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from local_flex.training import runs
+from local_flex.training.builders import build_actor, build_learner
+from local_flex.training.checkpoint import prune, save_checkpoint
 from local_flex.training.logger import MetricLogger
 from local_flex.training.losses import LOSSES
 from local_flex.training.replay import DemoMixReplay
 from local_flex.training.setup import (
     EvaluationContext,
+    actor_spec,
     baseline_rewards,
+    check_signature,
+    checkpoint_signature,
     demonstration_days,
     demonstration_plans,
     fleet_days,
+    information_label,
     job_dataset,
-    observation_config,
+    method_label,
     transitions,
 )
 
 log = logging.getLogger(__name__)
+JOB = "facmac"
 
 
-def make_env(days, params, cfg, observation, reward_baseline, batch_size, sampling):
+def make_env(days, params, settings: Settings, observation, reward_baseline, batch_size, sampling):
     """The base FlexEnv and the env to collect from (with the savings reward when a baseline is given)."""
     base = FlexEnv(
         days,
         params,
-        mode=cfg.mode,
+        mode=settings.mode,
         batch_size=batch_size,
         day_sampling=sampling,
         observation=observation,
         log_info=False,
-        device=cfg.device,
-        seed=cfg.seed,
+        device=settings.device,
+        seed=settings.seed,
     )
     if reward_baseline is None:
         return base, base
-    return base, TransformedEnv(base, SavingsReward(reward_baseline.to(cfg.device), scale=1.0 / params.n_homes))
+    return base, TransformedEnv(base, SavingsReward(reward_baseline.to(settings.device), scale=1.0 / params.n_homes))
 
 
-def collect_transitions(env, policy, n_steps: int, algo: AlgoConfig):
+def collect_transitions(env, policy, n_steps: int, algo):
     """One episode of every slot of ``env`` as flat transitions (``algo.n_steps``-step returns in hourly mode)."""
     if algo.n_steps == 1 or n_steps == 1:
         return transitions(env, policy, n_steps)
@@ -87,45 +86,37 @@ def collect_transitions(env, policy, n_steps: int, algo: AlgoConfig):
     return multi_step(rollout.exclude(("agents", "param")), algo.n_steps, algo.gamma).reshape(-1)
 
 
-def exploration_sigma(collect, iteration: int) -> float:
-    """Exploration scale of an iteration: ``exploration_sigma``, decaying linearly to ``sigma_final`` over
-    ``sigma_decay_iterations`` (constant when either is null)."""
-    if collect.get("sigma_final") is None or not collect.get("sigma_decay_iterations"):
-        return float(collect.exploration_sigma)
-    share = min(1.0, iteration / collect.sigma_decay_iterations)
-    return float(collect.exploration_sigma + share * (collect.sigma_final - collect.exploration_sigma))
-
-
-def method_label(cfg: DictConfig) -> str:
-    """The method with its demonstration setting: ``facmac``, ``facmac+demos``, ``maddpg``, ..."""
-    demos = cfg.replay.demo_days > 0 and (cfg.algo.supervised_coef > 0 or cfg.replay.demo_fraction > 0)
-    return f"{cfg.algo.loss}+demos" if demos else cfg.algo.loss
-
-
-def train(cfg: DictConfig, run_dir: Path) -> dict:
+def task(s: Settings, context: runs.JobContext) -> dict:
     start = time.perf_counter()
     # Subnormal floats (e.g. Adam moments of inputs that are always zero) slow CPU arithmetic by orders of
     # magnitude; flushing them to zero changes no result that matters.
     torch.set_flush_denormal(True)
-    torch.manual_seed(cfg.seed)
-    observation = observation_config(OmegaConf.to_container(cfg.observation, resolve=True))
-    model, algo = ModelConfig.from_dict(cfg.model), AlgoConfig.from_dict(cfg.algo)
+    torch.manual_seed(s.seed)
+    algo, model, replay_cfg, train_cfg = s.algo, s.model, s.replay, s.train
+    observation = s.observation
     if LOSSES.get(algo.loss).full_state:  # a centralised critic sees every home's observation
         observation = dataclasses.replace(observation, full_state=True)
-    optim = OptimConfig.from_dict(cfg.optim)
-    dataset = job_dataset(cfg)
+    dataset = job_dataset(s)
     params, train_days, val_days, eval_days = dataset.params, dataset.train, dataset.validation, dataset.evaluation
-    steps = 1 if cfg.mode == "day_ahead" else params.n_steps
+    if train_days is None:
+        raise runs.ConfigError("data.eval_days = 'all' leaves no training days: evaluate with trainers.evaluate")
+    steps = 1 if s.mode == "day_ahead" else params.n_steps
+    method = method_label(algo, replay_cfg)
+    signature = checkpoint_signature(params, s)
+    context.locate(params.n_homes, method)
+    if context.resume is not None:  # a checkpoint of another fleet or setting is refused before any work
+        check_signature(context.resume.state, signature, context.resume.checkpoint)
+    run = context.open()
 
     # Environment: random training days; reward as savings per home against the comfort-matched baseline.
-    baseline = baseline_rewards(train_days, params, cfg.mode) if algo.reward == "savings" else None
-    base_env, env = make_env(train_days, params, cfg, observation, baseline, cfg.collect.days_per_iteration, "random")
+    baseline = baseline_rewards(train_days, params, s.mode) if algo.reward == "savings" else None
+    base_env, env = make_env(train_days, params, s, observation, baseline, s.collect.days_per_iteration, "random")
     actor = build_actor(base_env, model)
-    learner = build_learner(base_env, actor, model, algo, optim)
+    learner = build_learner(base_env, actor, model, algo, s.optim)
     noise = GaussianExploration(
         env.full_action_spec_unbatched["agents", "action"],
-        cfg.collect.exploration_sigma,
-        torch.Generator().manual_seed(cfg.seed + 1),
+        s.collect.exploration_sigma,
+        torch.Generator().manual_seed(s.seed + 1),
     )
     explore = TensorDictSequential(actor, noise)
 
@@ -133,58 +124,54 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     # months), replayed through the same env. Large fleets use fewer days (a bounded number of home-days), as they
     # do for batches, so the cost per update stays bounded.
     demos = None
-    n_demo_days = fleet_days(params.n_homes, cfg.replay.demo_days, cfg.replay.demo_home_days, cfg.replay.min_days)
-    batch_days = fleet_days(params.n_homes, cfg.replay.batch_days, cfg.replay.batch_home_days, cfg.replay.min_days)
-    if cfg.replay.demo_days > 0:
-        chosen = demonstration_days(train_days, n_demo_days, cfg.seed)
+    n_demo_days = fleet_days(params.n_homes, replay_cfg.demo_days, replay_cfg.demo_home_days, replay_cfg.min_days)
+    batch_days = fleet_days(params.n_homes, replay_cfg.batch_days, replay_cfg.batch_home_days, replay_cfg.min_days)
+    if replay_cfg.demo_days > 0:
+        chosen = demonstration_days(train_days, n_demo_days, s.seed)
         demo_days = train_days[chosen]
-        plans = demonstration_plans(demo_days, params, cache_dir=cfg.cache_dir)
+        plans = demonstration_plans(demo_days, params, cache_dir=s.cache_dir)
         demo_baseline = None if baseline is None else baseline[chosen]
-        _, demo_env = make_env(
-            demo_days, params, cfg, observation, demo_baseline, demo_days.batch_size[0], "sequential"
-        )
-        demos = collect_transitions(demo_env, PlanPolicy(plans.to(cfg.device), cfg.mode), steps, algo)
+        _, demo_env = make_env(demo_days, params, s, observation, demo_baseline, demo_days.batch_size[0], "sequential")
+        demos = collect_transitions(demo_env, PlanPolicy(plans.to(s.device), s.mode), steps, algo)
     replay = DemoMixReplay(
-        fleet_days(params.n_homes, cfg.replay.capacity, cfg.replay.capacity_home_days, cfg.replay.min_days),
+        fleet_days(params.n_homes, replay_cfg.capacity, replay_cfg.capacity_home_days, replay_cfg.min_days),
         demos,
-        cfg.replay.demo_fraction,
-        cfg.replay.demo_anneal_updates,
-        seed=cfg.seed + 2,
-        device=cfg.device,
+        replay_cfg.demo_fraction,
+        replay_cfg.demo_anneal_updates,
+        seed=s.seed + 2,
+        device=s.device,
+        terminal=steps == 1,  # day-ahead: one step per day, nothing bootstraps from the next observation
     )
     # Baselines only: no optimum is solved before or during training (it is solved after the loop).
-    currency = dataset.currency
-    evaluation = EvaluationContext.build(
-        eval_days, params, cfg.mode, observation, with_optimum=False, currency=currency, device=cfg.device
-    )
-    validation = None
-    if val_days is not None:
-        validation = EvaluationContext.build(
-            val_days, params, cfg.mode, observation, with_optimum=False, currency=currency, device=cfg.device
+    contexts = {
+        name: EvaluationContext.build(
+            days, params, s.mode, observation, with_optimum=False, currency=dataset.currency, device=s.device
         )
+        for name, days in (("evaluation", eval_days), ("validation", val_days))
+        if days is not None
+    }
+    evaluation, validation = contexts["evaluation"], contexts.get("validation")
 
-    def evaluation_seconds() -> float:
-        return evaluation.seconds + (validation.seconds if validation is not None else 0.0)
-
-    first, elapsed_before, history, best = 0, 0.0, [], None
-    checkpoint = latest_checkpoint(run_dir / "checkpoints") if cfg.resume else None
-    if checkpoint is not None:
-        state = load_checkpoint(checkpoint, map_location=cfg.device)
+    first, elapsed_before, history, best, checkpoint_bytes = 0, 0.0, [], None, []
+    if context.resume is not None:
+        state = context.resume.state
         learner.load_state_dict(state["learner"])
         replay.load_state_dict(state["replay"])
         noise.generator.set_state(state["noise_rng"])
         base_env.load_sampler_state(state["env_sampler"])
         torch.set_rng_state(state["torch_rng"])
         first, elapsed_before, history = state["iteration"], state["elapsed_s"], state["history"]
-        best = state.get("best")
-        log.info("resumed from %s at iteration %d", checkpoint, first)
-    logger = MetricLogger(run_dir, resume_step=first if checkpoint is not None else None)
+        best, checkpoint_bytes = state.get("best"), list(state.get("checkpoint_bytes", []))
+        log.info("resumed from %s at iteration %d", context.resume.checkpoint, first)
+    logger = MetricLogger(run.path, s.logger, experiment=method, resume_step=first if context.resume else None)
 
     def train_seconds() -> float:
-        return elapsed_before + time.perf_counter() - start - evaluation_seconds()
+        spent_evaluating = sum(c.seconds for c in contexts.values())
+        return elapsed_before + time.perf_counter() - start - spent_evaluating
 
     def save(iteration: int) -> None:
         state = {
+            "signature": signature,
             "learner": learner.state_dict(),
             "replay": replay.state_dict(),
             "noise_rng": noise.generator.get_state(),
@@ -193,19 +180,19 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             "iteration": iteration,
             "elapsed_s": train_seconds(),
             "history": history,
-            "actor": actor.state_dict(),
+            "checkpoint_bytes": checkpoint_bytes,
         }
         if best is not None:
             state["best"] = best
-        save_checkpoint(run_dir / "checkpoints", f"iteration_{iteration:06d}", state)
+        path, size = save_checkpoint(run.path / "checkpoints", iteration, state, train_cfg.keep_last)
+        checkpoint_bytes.append([iteration, size])
+        log.info("checkpoint %s (%.1f MB)", path.name, size / 1e6)
 
-    updates = max(0, first - cfg.train.warmup_iterations) * cfg.train.updates_per_iteration
-    bar = tqdm(
-        range(first, cfg.train.iterations), initial=first, total=cfg.train.iterations, desc="facmac", dynamic_ncols=True
-    )
+    updates = max(0, first - train_cfg.warmup_iterations) * train_cfg.updates_per_iteration
+    bar = tqdm(range(first, train_cfg.iterations), initial=first, total=train_cfg.iterations, desc=method)
     for iteration in bar:
         collect_start = time.perf_counter()
-        noise.sigma = exploration_sigma(cfg.collect, iteration)
+        noise.sigma = s.collect.sigma(iteration)
         batch = collect_transitions(env, explore, steps, algo)
         replay.extend(batch)
         metrics = {
@@ -213,26 +200,24 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             "train/exploration_sigma": noise.sigma,
             "time/collect_s": time.perf_counter() - collect_start,
         }
-        if iteration >= cfg.train.warmup_iterations:
+        if iteration >= train_cfg.warmup_iterations:
             update_start = time.perf_counter()
-            for _ in range(cfg.train.updates_per_iteration):
-                sample = replay.sample(batch_days)
-                losses = learner.update(sample)
+            for _ in range(train_cfg.updates_per_iteration):
+                losses = learner.update(replay.sample(batch_days))
                 replay.anneal()
                 updates += 1
             metrics.update({f"loss/{k}": v for k, v in losses.items()})
             metrics["time/update_s"] = time.perf_counter() - update_start
         done = iteration + 1
         metrics["train/updates"] = updates
-        if validation is not None and (done % cfg.train.eval_every == 0 or done == cfg.train.iterations):
+        if validation is not None and (done % train_cfg.eval_every == 0 or done == train_cfg.iterations):
             # Validation in GBP (no optimum yet): the learning curve, and the best actor when keep_best is on.
-            _, val_metrics, entry = validation.track(actor, done, name=algo.loss)
-            entry.update(updates=updates, train_s=train_seconds())
-            entry["fraction_of_optimum"] = None
+            _, val_metrics, entry = validation.track(actor, done, name=method)
+            entry.update(updates=updates, train_s=train_seconds(), fraction_of_optimum=None)
             history.append(entry)
             metrics["val/savings_gbp_per_home_month"] = val_metrics["eval/savings_gbp_per_home_month"]
             metrics["time/train_s"] = entry["train_s"]
-            if cfg.validation.keep_best and (best is None or entry["savings_gbp_per_home_month"] > best["savings"]):
+            if s.validation.keep_best and (best is None or entry["savings_gbp_per_home_month"] > best["savings"]):
                 best = {
                     "savings": entry["savings_gbp_per_home_month"],
                     "iteration": done,
@@ -240,10 +225,11 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
                 }
             bar.set_postfix({"val_savings": f"{entry['savings_gbp_per_home_month']:.2f}"})
         logger.log(done, metrics)
-        if done % cfg.train.checkpoint_every == 0 or done == cfg.train.iterations:
+        if done % train_cfg.checkpoint_every == 0 or done == train_cfg.iterations:
             save(done)
-        if cfg.train.stop_after_iterations is not None and done >= cfg.train.stop_after_iterations:
+        if train_cfg.stop_after_iterations is not None and done >= train_cfg.stop_after_iterations:
             log.info("stopping after %d iterations (train.stop_after_iterations)", done)
+            logger.close()
             return {"stopped_at": done}
     wall_clock = train_seconds()
 
@@ -259,9 +245,9 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     evaluation.optimum = optimum_summary(eval_days, params)
     if schema.FORECAST in eval_days.keys():
         evaluation.forecast_informed = forecast_informed_summary(eval_days, params)
-    report = evaluation.evaluate(actor, name=method_label(cfg))
+    report = evaluation.evaluate(actor, name=method)
     logger.log(
-        cfg.train.iterations,
+        train_cfg.iterations,
         {
             "eval/savings_gbp_per_home_month": report.savings()["total"],
             "eval/fraction_of_optimum": report.fraction_of_optimum(),
@@ -269,70 +255,44 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     )
     logger.close()
     print(report.table())
-    obs = base_env.observations
-    spec = ActorSpec(
-        mode=cfg.mode,
-        n_steps=params.n_steps,
-        n_channels=obs.n_forecast,
-        horizon=obs.horizon,
-        n_local=obs.n_local,
-        kind=model.actor,
-        conv_channels=model.conv_channels,
-        hidden=model.actor_hidden,
-        forecast=obs.channels,
-        local=obs.local_names,
-        actions=tuple(zip(base_env.action_names, base_env.model.action_low, base_env.model.action_high)),
-        information=tuple(OmegaConf.to_container(cfg.forecast, resolve=True).items()),
-    )
-    save_actor(run_dir / "actor.pt", actor, spec)
+    save_actor(run.path / "actor.pt", actor, actor_spec(base_env, model, s.forecast))
+    if train_cfg.keep_last == 0:
+        prune(run.path / "checkpoints", 0)
     val_fractions = [e["fraction_of_optimum"] for e in history]
-    results = {
-        "config": OmegaConf.to_container(cfg, resolve=True),
+    kept = best["iteration"] if best is not None else train_cfg.iterations
+    return {
         "report": report.to_dict(),
         "train_wall_clock_s": wall_clock,
-        "threads": torch.get_num_threads(),
-        "information": OmegaConf.to_container(cfg.forecast, resolve=True),
-        "method": method_label(cfg),
+        "method": method,
+        "information": information_label(observation, s.forecast),
+        "forecast": dataclasses.asdict(s.forecast),
         "batch_days": batch_days,
-        "demo_days": n_demo_days if cfg.replay.demo_days > 0 else 0,
+        "demo_days": n_demo_days if replay_cfg.demo_days > 0 else 0,
         "updates": updates,
         "history": history,
+        "checkpoint_bytes": checkpoint_bytes,
         "validation": None
         if validation is None
         else {
             "days": int(val_days.batch_size[0]),
             "final_fraction_of_optimum": val_fractions[-1] if val_fractions else None,
             "best_fraction_of_optimum": max(val_fractions) if val_fractions else None,
-            "kept_iteration": best["iteration"] if best is not None else cfg.train.iterations,
-            "kept_fraction_of_optimum": (
-                next(e["fraction_of_optimum"] for e in history if e["iteration"] == best["iteration"])
-                if best is not None
-                else (val_fractions[-1] if val_fractions else None)
+            "kept_iteration": kept,
+            "kept_fraction_of_optimum": next(
+                (e["fraction_of_optimum"] for e in history if e["iteration"] == kept),
+                val_fractions[-1] if val_fractions else None,
             ),
         },
-        "run_dir": str(run_dir),
     }
-    atomic_write_json(run_dir / cfg.results_file, results)
-    return results
 
 
-@hydra.main(config_path="../configs", config_name="facmac", version_base=None)
+register_configs()
+
+
+@hydra.main(config_path="pkg://configs", config_name=JOB, version_base=None)
 def main(cfg: DictConfig) -> dict:
-    if cfg.resume:
-        run_dir = Path(cfg.resume)
-        if run_dir.is_file():
-            run_dir = run_dir.parent.parent
-        saved = run_dir / "config.yaml"
-        if not saved.exists():
-            raise FileNotFoundError(f"resume = {cfg.resume!r}: no config.yaml in {run_dir}")
-        # The run continues with its own saved settings (an early stop for tests does not carry over).
-        cfg = OmegaConf.merge(OmegaConf.load(saved), {"resume": str(run_dir), "train": {"stop_after_iterations": None}})
-    else:
-        run_dir = Path(HydraConfig.get().runtime.output_dir)
-        run_dir.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(run_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True).encode())
-    return train(cfg, run_dir)
+    return runs.main(JOB, task, cfg)
 
 
 if __name__ == "__main__":
-    main()
+    runs.cli(JOB, main)

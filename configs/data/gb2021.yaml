@@ -2,9 +2,5 @@
 # Consecutive days from first_day_of_year (train_days: null = the whole year); held-out: eval_days (the last ones,
 # or seeded days spread over every month with selection=stratified).
 kind: gb2021
-path: null
 train_days: 24
 eval_days: 7
-val_days: 0
-selection: last
-first_day_of_year: 0

@@ -65,6 +65,8 @@ class FACMACLoss(DDPGLoss):
         target_policy_noise: std of the target action's smoothing noise (bootstrapped targets; 0 = none).
         target_noise_clip: the smoothing noise is clipped to ``[-clip, clip]``.
         action_spec: the action box the smoothed target action is projected into (needed with smoothing noise).
+        bootstrap: ``False`` where every transition ends its episode (day-ahead mode): the target is the reward,
+            so no target networks are kept (they would never be read; updates and checkpoints are lighter).
     """
 
     @dataclass
@@ -103,6 +105,7 @@ class FACMACLoss(DDPGLoss):
         target_policy_noise: float = 0.0,
         target_noise_clip: float = 0.5,
         action_spec=None,
+        bootstrap: bool = True,
     ):
         if hysteresis_beta is not None and not 0.0 < hysteresis_beta <= 1.0:
             raise ValueError(f"hysteresis_beta = {hysteresis_beta!r}: must lie in (0, 1] (or None for plain TD)")
@@ -118,8 +121,8 @@ class FACMACLoss(DDPGLoss):
             actor_network,
             value_network,
             loss_function=loss_function,
-            delay_actor=True,
-            delay_value=True,
+            delay_actor=bootstrap,
+            delay_value=bootstrap,
             reduction=reduction,
             use_prioritized_weights=use_prioritized_weights,
         )
@@ -127,6 +130,7 @@ class FACMACLoss(DDPGLoss):
         # value; the loss reads that key, never the module's type (objectives do not import modules).
         self.ensemble_key = getattr(value_network, "all_key", None)
         self.ensemble_actor = ensemble_actor
+        self.bootstrap = bool(bootstrap)
         self.target_policy_noise = float(target_policy_noise)
         self.target_noise_clip = float(target_noise_clip)
         if action_spec is not None:
@@ -152,7 +156,7 @@ class FACMACLoss(DDPGLoss):
 
     def _target_value(self, tensordict: TensorDictBase) -> torch.Tensor:
         terminated = tensordict.get(("next", self.tensor_keys.terminated))
-        if bool(terminated.all()):
+        if not self.bootstrap or bool(terminated.all()):
             # Every sample ends its episode (day-ahead mode): the target is the reward, no bootstrap needed.
             return tensordict.get(("next", self.tensor_keys.reward)).squeeze(-1)
         next_value = None

@@ -40,6 +40,7 @@ class EVParams:
     """Vehicle-to-grid electric vehicle (model.md §5). A capacity of 0 means the home has no EV."""
 
     e_capacity_kwh: PerHome = 39.0
+    """Battery capacity [kWh]; 0 = the home has no EV."""
     soc_initial_pu: PerHome = 1.0
     """State of charge at the start of the day, and the end-of-day target (E0 = soc_initial x capacity)."""
     soc_min_pu: PerHome = 0.10
@@ -49,7 +50,9 @@ class EVParams:
     p_discharge_max_kw: PerHome = 7.0
     """Decrease of stored energy per hour, driving included."""
     eta_charge: PerHome = 0.93274
+    """One-way charging efficiency (energy stored per kWh drawn)."""
     eta_discharge: PerHome = 0.93274
+    """One-way discharging efficiency (energy delivered per kWh taken out)."""
 
 
 @dataclass(frozen=True)
@@ -57,17 +60,27 @@ class BuildingParams:
     """Building envelope and heat pump (model.md §6, ISO 13790 5R1C, "medium" class by default)."""
 
     has_heating: PerHomeBool = True
+    """The home has heat-pump space heating (and hence comfort bounds)."""
     floor_area_m2: PerHome = 96.0
+    """Heated floor area; the roof area equals it."""
     storey_height_m: PerHome = 2.4
+    """Storey height (volume = floor area x height)."""
     wall_area_m2: PerHome = 69.7
+    """Opaque wall area."""
     window_area_m2: PerHome = 21.56
+    """Window area."""
     door_area_m2: PerHome = 2.8
+    """Door area (counted with the windows)."""
     u_wall_w_per_m2k: PerHome = 1.0
+    """U-value of the walls."""
     u_window_w_per_m2k: PerHome = 3.9
     """Nominal U of windows and the door; made effective as 1 / (1/U + window_extra_resistance)."""
     window_extra_resistance_m2k_per_w: PerHome = 0.04
+    """Extra surface resistance of windows and the door."""
     u_roof_w_per_m2k: PerHome = 1.1
+    """U-value of the roof."""
     u_ground_w_per_m2k: PerHome = 1.2
+    """U-value of the ground floor."""
     ground_loss_share_pu: PerHome = 0.5
     """Share of the floor area losing heat to the ground (the roof area equals the floor area)."""
     mass_area_factor: PerHome = 2.5
@@ -77,14 +90,21 @@ class BuildingParams:
     total_area_factor: PerHome = 4.5
     """A_tot / A_f."""
     h_is_w_per_m2k: PerHome = 3.45
+    """Heat transfer coefficient between the air and the surface node (ISO 13790)."""
     h_ms_w_per_m2k: PerHome = 9.1
+    """Heat transfer coefficient between the mass and the surface node (ISO 13790)."""
     air_changes_per_h: PerHome = 1.0
     """Ventilation flow in building volumes per hour (1.0 gives 230.4 m3/h)."""
     air_heat_capacity_wh_per_m3k: PerHome = 0.34
+    """Heat capacity of air (ventilation losses)."""
     internal_gains_w_per_m2: PerHome = 3.5
+    """Internal heat gains per floor area."""
     internal_gains_air_share_pu: PerHome = 0.5
+    """Share of the internal gains delivered to the air node."""
     cop: PerHome = 3.0
+    """Coefficient of performance of the heat pump (heat per kWh of electricity)."""
     t_mass_initial_degc: PerHome = 16.0
+    """Building mass temperature at the start of every day."""
 
 
 @dataclass(frozen=True)
@@ -92,7 +112,9 @@ class ComfortParams:
     """Required indoor temperature and the band around it (model.md §6)."""
 
     t_required_high_degc: PerHome = 20.0
+    """Required indoor temperature in the high periods."""
     t_required_low_degc: PerHome = 16.0
+    """Required indoor temperature outside the high periods."""
     high_periods_h: tuple[tuple[float, float], ...] = ((7.0, 10.0), (17.0, 22.0))
     """Half-open [start, end) clock hours with the high requirement."""
     t_lower_offset_k: PerHome = -2.0
@@ -108,6 +130,7 @@ class FlexParams:
     """Deferrable household load (model.md §7)."""
 
     flexible_share_pu: PerHome = 0.10
+    """Share of each step's demand that may wait (0 = no flexible load)."""
     window_h: float = 5.0
     """Flexible demand may be served up to this many hours after it arises (within the day)."""
 
@@ -126,6 +149,7 @@ class BatteryParams:
     default, so that a fleet without batteries has no battery action)."""
 
     e_capacity_kwh: PerHome = 0.0
+    """Capacity [kWh]; 0 = no home battery."""
     soc_initial_pu: PerHome = 0.5
     """State of charge at the start of the day, and the end-of-day target (days stay independent)."""
     soc_min_pu: PerHome = 0.1
@@ -135,6 +159,7 @@ class BatteryParams:
     p_discharge_max_kw: PerHome = 5.0
     """Decrease of stored energy per hour."""
     eta_charge: PerHome = 0.9487
+    """One-way charging efficiency."""
     eta_discharge: PerHome = 0.9487
     """One-way efficiencies (round trip 0.9)."""
     c_degradation_gbp_per_kwh: PerHome = 0.02
@@ -146,8 +171,11 @@ class GridParams:
     """System-level costs (model.md §3)."""
 
     scc_gbp_per_tco2: float = 70.0
+    """Social cost of carbon (money per tonne of CO2, the run's currency)."""
     c_distribution_gbp_per_kwh: float = 0.01
+    """Distribution charge on each home's exports."""
     c_storage_gbp_per_kwh: float = 0.0152
+    """EV battery depreciation per kWh of throughput (driving included)."""
     eps_grid_per_kwh: float = 4.877e-7
     """Quadratic loss factor R/V^2 = 0.084/415^2 with kWh not converted to W, as in the paper (see docs)."""
 

@@ -27,7 +27,8 @@ class QLearningConfig:
         n_levels: levels of the aggregated action mu.
         learning_rate: step size alpha.
         hysteresis_beta: weight of negative TD errors (``None``: plain Q-learning).
-        gamma: discount factor between the hours of a day.
+        gamma: discount factor between the hours of a day (0: myopic, best with the 3-state observation; 0, 0.3,
+            0.7 and 0.9 tried).
         epsilon: exploration probability of IQL at the start; decays linearly to ``epsilon_end``.
         epsilon_end: final exploration probability.
         default_mu: the default action of the marginal reward (1 = the inflexible end of the range).
@@ -37,7 +38,7 @@ class QLearningConfig:
     n_levels: int = 10
     learning_rate: float = 0.1
     hysteresis_beta: float | None = None
-    gamma: float = 0.7
+    gamma: float = 0.0
     epsilon: float = 0.3
     epsilon_end: float = 0.02
     default_mu: float = 1.0

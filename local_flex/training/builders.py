@@ -16,6 +16,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.objectives import LossModule, SoftUpdate, ValueEstimators
 
+from local_flex.checks import choice, flag, number, sizes, whole
 from local_flex.envs.flex_env import FlexEnv
 from local_flex.modules.actors import ACTORS, make_actor
 from local_flex.modules.critics import CRITICS, CriticEnsemble
@@ -24,6 +25,8 @@ from local_flex.objectives.facmac import ENSEMBLE_ACTOR
 from local_flex.training.losses import LOSSES, no_change
 
 REWARDS = ("savings", "cost")
+LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
+"""TD-error distances of torchrl's ``distance_loss``."""
 
 
 def _from_dict(cls, config: Mapping[str, Any] | None, group: str):
@@ -43,30 +46,35 @@ class ModelConfig:
     """Network sizes (configs/facmac.yaml ``model``)."""
 
     actor: str = "conv"
+    """The actor's front end over the forecast: conv (Conv1d, kernel 3) or linear (the ablation)."""
     conv_channels: int = 5
+    """Output channels of the actor's convolution."""
     actor_hidden: tuple[int, ...] = (500, 500)
+    """Widths of the actor's dense layers."""
     critic_hidden: tuple[int, ...] = (500,)
+    """Widths of the critic's dense layers."""
     critic: str = "mlp"
     """Per-agent critic: ``"mlp"`` (dense on the flattened observation and action) or ``"conv"`` (day-ahead: a
     Conv1d over the hours of the plan, its running sums and the forecast; :class:`PlanCriticNet`)."""
     critic_channels: int = 16
+    """Width of the conv critic's convolutions."""
     n_critics: int = 1
     """Independent critics (with their mixers): 2 = TD3's twin critics (:class:`CriticEnsemble`)."""
     mixer: str = "qmix"
+    """The mixer of the per-agent values: qmix, qmix_hyper2 (two-layer hypernetworks), vdn (sum), vdn_mean."""
     mixer_embed_dim: int = 64
+    """Width of the mixing layer."""
     hyper_hidden: int = 64
+    """Width of the hypernetworks' hidden layer (qmix_hyper2)."""
 
     def __post_init__(self):
         ACTORS.check(self.actor)
         CRITICS.check(self.critic)
-        if self.n_critics < 1:
-            raise ValueError(f"model.n_critics = {self.n_critics!r}: must be >= 1")
-        if self.critic_channels < 1:
-            raise ValueError(f"model.critic_channels = {self.critic_channels!r}: must be >= 1")
         MIXERS.check(self.mixer)
-        for name in ("conv_channels", "mixer_embed_dim", "hyper_hidden"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"model.{name} = {getattr(self, name)!r}: must be >= 1")
+        sizes("model", "actor_hidden", self.actor_hidden)
+        sizes("model", "critic_hidden", self.critic_hidden)
+        for name in ("conv_channels", "critic_channels", "n_critics", "mixer_embed_dim", "hyper_hidden"):
+            whole("model", name, getattr(self, name), 1)
 
     @classmethod
     def from_dict(cls, config):
@@ -78,13 +86,21 @@ class AlgoConfig:
     """Loss and its coefficients (configs/facmac.yaml ``algo``)."""
 
     loss: str = "facmac"
+    """The loss (algo registry): facmac (factored critic), maddpg (centralised critic), iddpg (independent critics)."""
     hysteresis_beta: float | None = 0.1
+    """Weight of negative TD errors (hysteretic learning, per sample); null = plain TD."""
     action_l2: float = 1e-3
+    """Actor regulariser on its pre-tanh output."""
     supervised_coef: float = 1.0
+    """Weight C of the supervised demonstration loss (0 = off)."""
     q_filter: bool = False
+    """Apply the supervised term only where the critic values the demonstration above the actor's action."""
     gamma: float = 0.85
+    """Discount between steps (irrelevant in day-ahead mode: one-step episodes)."""
     tau: float = 0.001
+    """Soft target update rate."""
     loss_function: str = "l2"
+    """Distance of the TD error: l2, l1 or smooth_l1."""
     reward: str = "savings"
     """``"savings"``: per-home savings against the comfort-matched baseline of the same day; ``"cost"``: minus
     the system's cost in GBP, as the environment emits it."""
@@ -93,6 +109,7 @@ class AlgoConfig:
     target_policy_noise: float = 0.0
     """TD3's target policy smoothing (bootstrapped targets only): std of the noise on the target action."""
     target_noise_clip: float = 0.5
+    """Clip of the target policy noise."""
     ensemble_actor: str = "first"
     """With ``model.n_critics > 1``: the actor ascends the first critic (TD3), their ``mean`` or their ``min``."""
     n_steps: int = 1
@@ -100,19 +117,20 @@ class AlgoConfig:
     and it bootstraps ``gamma ** n_steps`` from the state ``n_steps`` later (none past the end of the day)."""
 
     def __post_init__(self):
-        if self.policy_delay < 1:
-            raise ValueError(f"algo.policy_delay = {self.policy_delay!r}: must be >= 1")
-        if self.n_steps < 1:
-            raise ValueError(f"algo.n_steps = {self.n_steps!r}: must be >= 1")
-        if self.ensemble_actor not in ENSEMBLE_ACTOR:
-            raise ValueError(f"algo.ensemble_actor = {self.ensemble_actor!r}: must be one of {ENSEMBLE_ACTOR}")
-        if self.reward not in REWARDS:
-            raise ValueError(f"algo.reward = {self.reward!r}: must be one of {REWARDS}")
         LOSSES.check(self.loss)
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ValueError(f"algo.gamma = {self.gamma!r}: must lie in [0, 1]")
-        if not 0.0 < self.tau <= 1.0:
-            raise ValueError(f"algo.tau = {self.tau!r}: must lie in (0, 1]")
+        number("algo", "hysteresis_beta", self.hysteresis_beta, 0.0, 1.0, optional=True)
+        number("algo", "action_l2", self.action_l2, 0.0)
+        number("algo", "supervised_coef", self.supervised_coef, 0.0)
+        flag("algo", "q_filter", self.q_filter)
+        number("algo", "gamma", self.gamma, 0.0, 1.0)
+        number("algo", "tau", self.tau, 0.0, 1.0, strict=True)
+        choice("algo", "loss_function", self.loss_function, LOSS_FUNCTIONS)
+        choice("algo", "reward", self.reward, REWARDS)
+        whole("algo", "policy_delay", self.policy_delay, 1)
+        number("algo", "target_policy_noise", self.target_policy_noise, 0.0)
+        number("algo", "target_noise_clip", self.target_noise_clip, 0.0)
+        choice("algo", "ensemble_actor", self.ensemble_actor, ENSEMBLE_ACTOR)
+        whole("algo", "n_steps", self.n_steps, 1)
 
     @classmethod
     def from_dict(cls, config):
@@ -124,14 +142,18 @@ class OptimConfig:
     """Adam settings (configs/facmac.yaml ``optim``)."""
 
     actor_lr: float = 1e-3
+    """Adam learning rate of the actor."""
     critic_lr: float = 5e-4
+    """Adam learning rate of the critic and mixer."""
     adam_eps: float = 0.01
+    """Adam's epsilon."""
     grad_clip_norm: float | None = 10.0
+    """Gradient norm clip per optimiser (null = none)."""
 
     def __post_init__(self):
         for name in ("actor_lr", "critic_lr", "adam_eps"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"optim.{name} = {getattr(self, name)!r}: must be > 0")
+            number("optim", name, getattr(self, name), 0.0, strict=True)
+        number("optim", "grad_clip_norm", self.grad_clip_norm, 0.0, strict=True, optional=True)
 
     @classmethod
     def from_dict(cls, config):
@@ -144,7 +166,8 @@ class Learner:
 
     actor: TensorDictSequential
     loss: LossModule
-    target_updater: SoftUpdate
+    target_updater: SoftUpdate | None
+    """Soft updates of the target networks (``None``: the loss keeps none, day-ahead mode)."""
     optimizers: dict[str, torch.optim.Optimizer] = field(default_factory=dict)
     grad_clip_norm: float | None = None
     policy_delay: int = 1
@@ -175,7 +198,7 @@ class Learner:
                 torch.nn.utils.clip_grad_norm_(params, self.grad_clip_norm)
         for opt in optimizers:
             opt.step()
-        if actor_step:
+        if actor_step and self.target_updater is not None:
             self.target_updater.step()
         return {k: float(v.detach().float().mean()) for k, v in losses.items()}
 
@@ -229,7 +252,8 @@ def build_learner(
     """
     entry = LOSSES.get(algo.loss)
     value = build_value(env, model, algo)
-    loss = entry.make_loss(actor, value, algo, env.full_action_spec_unbatched["agents", "action"])
+    bootstrap = env.mode != "day_ahead"  # day-ahead episodes are one step: nothing bootstraps, no target networks
+    loss = entry.make_loss(actor, value, algo, env.full_action_spec_unbatched["agents", "action"], bootstrap)
     if entry.keys:
         loss.set_keys(**entry.keys)
     loss.make_value_estimator(ValueEstimators.TD0, gamma=algo.gamma)
@@ -242,7 +266,7 @@ def build_learner(
     return Learner(
         actor,
         loss,
-        SoftUpdate(loss, tau=algo.tau),
+        SoftUpdate(loss, tau=algo.tau) if bootstrap else None,
         optimizers,
         optim.grad_clip_norm,
         policy_delay=algo.policy_delay,

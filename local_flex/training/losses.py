@@ -36,8 +36,9 @@ def add_agent_targets(batch: TensorDictBase) -> TensorDictBase:
     return batch
 
 
-def facmac_loss(actor, value, algo, action_spec) -> LossModule:
-    """:class:`FACMACLoss` with every option of ``algo`` (hysteresis, supervised term, TD3 options)."""
+def facmac_loss(actor, value, algo, action_spec, bootstrap: bool = True) -> LossModule:
+    """:class:`FACMACLoss` with every option of ``algo`` (hysteresis, supervised term, TD3 options); ``bootstrap``:
+    whether any target bootstraps from a next state (not in day-ahead mode: no target networks then)."""
     return FACMACLoss(
         actor,
         value,
@@ -50,6 +51,7 @@ def facmac_loss(actor, value, algo, action_spec) -> LossModule:
         target_policy_noise=algo.target_policy_noise,
         target_noise_clip=algo.target_noise_clip,
         action_spec=action_spec,
+        bootstrap=bootstrap,
     )
 
 
@@ -60,7 +62,8 @@ class LossEntry:
     Attributes:
         value: ``f(env, model, algo) -> module``: one value network (``model.n_critics`` of them form an ensemble).
         value_key: where the value network writes the value the loss regresses.
-        make_loss: ``f(actor, value, algo, action_spec) -> LossModule``.
+        make_loss: ``f(actor, value, algo, action_spec, bootstrap) -> LossModule`` (``bootstrap``: False where every
+            transition ends its episode, day-ahead mode).
         keys: ``set_keys`` of the loss (e.g. the per-agent reward of independent critics).
         batch_hook: prepares a sampled batch for the loss.
         full_state: the value network reads ``state_full`` (every home's observation).

@@ -4,10 +4,17 @@ Two TorchRL buffers: exploration (a ring buffer of collected transitions) and de
 actions, fixed). Each batch draws exactly ``round(demo_fraction * batch_size)`` samples from the demonstrations
 and the rest from exploration, as :class:`torchrl.data.OfflineToOnlineReplayBuffer` does, but with an explicit
 generator per buffer (reproducible, and saved in checkpoints) and a linear annealing of the fraction. Samples carry
-``"is_demo"`` and ``("agents", "demo_action")`` (zeros on exploration samples) so the losses can tell them apart.
+``"is_demo"`` and ``("agents", "demo_action")`` (zeros on exploration samples, added when sampled) so the losses can
+tell them apart.
+
+Where every transition ends its episode (day-ahead mode: one step per day), the next observation is never
+bootstrapped from (the target masks it), so it is not stored: samples carry the current observation in its place.
+The replay's memory and its checkpoints hold half the observations.
 """
 
 from __future__ import annotations
+
+import copy
 
 import torch
 from tensordict import TensorDictBase
@@ -16,6 +23,8 @@ from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffe
 DEMO_ACTION = ("agents", "demo_action")
 IS_DEMO = "is_demo"
 ACTION = ("agents", "action")
+NEXT_COPIES = ((("next", "agents", "observation"), ("agents", "observation")), (("next", "state"), ("state",)))
+"""``(next key, current key)``: what terminal transitions do not store, and what stands in for it when sampled."""
 
 
 def _buffer(capacity: int, seed: int, device) -> TensorDictReplayBuffer:
@@ -34,6 +43,19 @@ def mark(transitions: TensorDictBase, demo: bool) -> TensorDictBase:
     return transitions
 
 
+def without_next_observation(transitions: TensorDictBase) -> TensorDictBase:
+    """Terminal transitions without the next observation (:data:`NEXT_COPIES`)."""
+    return transitions.exclude(*(nxt for nxt, _ in NEXT_COPIES if nxt in transitions.keys(True)))
+
+
+def with_next_observation(sample: TensorDictBase) -> TensorDictBase:
+    """The current observation in place of the next one that terminal transitions do not store."""
+    for nxt, current in NEXT_COPIES:
+        if current in sample.keys(True) and nxt not in sample.keys(True):
+            sample.set(nxt, sample.get(current).clone())
+    return sample
+
+
 class DemoMixReplay:
     """Exploration buffer + demonstration buffer, sampled with an exact demonstration share.
 
@@ -44,6 +66,7 @@ class DemoMixReplay:
         anneal_updates: the share decays linearly to 0 over this many calls of :meth:`anneal` (``None``: constant).
         seed: seeds the two buffers' generators.
         device: storage device.
+        terminal: every transition ends its episode (module docstring): the next observation is not stored.
     """
 
     def __init__(
@@ -54,6 +77,7 @@ class DemoMixReplay:
         anneal_updates: int | None = None,
         seed: int = 0,
         device="cpu",
+        terminal: bool = False,
     ):
         if capacity < 1:
             raise ValueError(f"replay capacity = {capacity!r}: must be >= 1")
@@ -61,11 +85,12 @@ class DemoMixReplay:
             raise ValueError(f"replay demo_fraction = {demo_fraction!r}: must lie in [0, 1]")
         if anneal_updates is not None and anneal_updates < 1:
             raise ValueError(f"replay anneal_updates = {anneal_updates!r}: must be >= 1 (or null)")
+        self.terminal = terminal
         self.exploration = _buffer(capacity, seed, device)
         self.demonstrations = None
         if demonstrations is not None and demonstrations.numel() > 0:
             self.demonstrations = _buffer(demonstrations.numel(), seed + 1, device)
-            self.demonstrations.extend(mark(demonstrations.reshape(-1).clone(), demo=True))
+            self.demonstrations.extend(mark(self._stored(demonstrations.reshape(-1).clone()), demo=True))
         self.base_fraction = demo_fraction if self.demonstrations is not None else 0.0
         self.anneal_updates = anneal_updates
         self.updates = 0
@@ -79,8 +104,11 @@ class DemoMixReplay:
     def __len__(self) -> int:
         return len(self.exploration)
 
+    def _stored(self, transitions: TensorDictBase) -> TensorDictBase:
+        return without_next_observation(transitions) if self.terminal else transitions
+
     def extend(self, transitions: TensorDictBase) -> None:
-        self.exploration.extend(mark(transitions.reshape(-1), demo=False))
+        self.exploration.extend(self._stored(transitions.reshape(-1)))
 
     def sample(self, batch_size: int) -> TensorDictBase:
         n_demo = round(self.demo_fraction * batch_size)
@@ -92,23 +120,58 @@ class DemoMixReplay:
         if n_demo > 0:
             parts.append(self.demonstrations.sample(n_demo))
         if n_demo < batch_size:
-            parts.append(self.exploration.sample(batch_size - n_demo))
-        return parts[0] if len(parts) == 1 else torch.cat(parts, 0)
+            parts.append(mark(self.exploration.sample(batch_size - n_demo), demo=False))
+        sample = parts[0] if len(parts) == 1 else torch.cat(parts, 0)
+        return with_next_observation(sample) if self.terminal else sample
 
     def anneal(self) -> None:
         self.updates += 1
 
     def state_dict(self) -> dict:
-        """Plain tensors and numbers only (loadable with ``torch.load(weights_only=True)``)."""
-        out = {"exploration": self.exploration.state_dict(), "updates": self.updates}
+        """Plain tensors and numbers only (loadable with ``torch.load(weights_only=True)``); of the exploration
+        buffer only the filled part is kept (its storage is allocated for the whole capacity)."""
+        out = {"exploration": _filled_part(self.exploration.state_dict()), "updates": self.updates}
         if self.demonstrations is not None:
             out["demo_rng"] = self.demonstrations.state_dict()["_rng"]
         return out
 
     def load_state_dict(self, state: dict) -> None:
-        self.exploration.load_state_dict(state["exploration"])
+        storage = self.exploration.storage
+        self.exploration.load_state_dict(_whole_storage(state["exploration"], storage.max_size, storage.device))
         self.updates = int(state["updates"])
         if self.demonstrations is not None:
             demo_state = self.demonstrations.state_dict()
             demo_state["_rng"] = state["demo_rng"]
             self.demonstrations.load_state_dict(demo_state)
+
+
+def _filled_part(state: dict) -> dict:
+    """A replay buffer's state with its storage cut to the filled entries."""
+    storage = dict(state["_storage"])
+    n = int(storage.get("_len", 0))
+    if isinstance(storage.get("_storage"), dict):
+        storage["_storage"] = _with_values(storage["_storage"], lambda v: v[:n].clone())
+    return {**state, "_storage": storage}
+
+
+def _whole_storage(state: dict, capacity: int, device) -> dict:
+    """Inverse of :func:`_filled_part`: the filled entries padded back to the storage's capacity, on its device."""
+    storage = dict(state["_storage"])
+    if isinstance(storage.get("_storage"), dict):
+
+        def padded(value):
+            whole = torch.zeros((capacity, *value.shape[1:]), dtype=value.dtype, device=device)
+            whole[: value.shape[0]] = value
+            return whole
+
+        storage["_storage"] = _with_values(storage["_storage"], padded)
+    return {**state, "_storage": storage}
+
+
+def _with_values(state: dict, change) -> dict:
+    """A copy of a TensorDict state dict with ``change`` applied to each tensor (its metadata kept)."""
+    out = copy.copy(state)
+    for key, value in state.items():
+        if isinstance(value, torch.Tensor):
+            out[key] = change(value)
+    return out

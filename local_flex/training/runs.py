@@ -1,29 +1,382 @@
-"""Run a trainer in-process from its Hydra config and overrides (for benchmarks and tests)."""
+"""What every job shares: validation first, the run folder, resume, one-line errors, the results file.
+
+A job (``trainers/<job>.py``) is a task function ``task(settings, context) -> results``. :func:`run_job` validates
+the config (:func:`local_flex.config.check`), works out a resume, and calls the task; the task loads its days and
+then asks ``context.open(n_homes, method)`` for its run folder, so nothing exists on disk before the configuration,
+the data and any checkpoint are known to be good. The folder is marked ``RUNNING`` while the job runs and
+``FAILED`` (with the error) if it fails; a killed run keeps its ``RUNNING`` marker and its checkpoints, so it can be
+resumed, and is never mistaken for a finished one (only finished runs have a results file).
+
+Resume (``resume=<run folder | checkpoint file>``) continues exactly that run: a checkpoint file is that file, a
+run folder its newest intact checkpoint (damaged ones are skipped with a warning naming them). The run's own saved
+config is used; overrides in :data:`SAFE_ON_RESUME` (more iterations, other intervals, the logger, the device) are
+applied and recorded in the results, any other is refused with one line naming the key. Logs go to the resumed
+run's folder; no other folder is created.
+"""
 
 from __future__ import annotations
 
+import datetime as _dt
 import importlib
+import json
+import logging
+import os
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-from hydra import compose, initialize_config_dir
+import torch
+from omegaconf import DictConfig, OmegaConf
 
-CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+from local_flex.config import ConfigError, Settings, check, register_configs
+from local_flex.config.validate import composition_error
+from local_flex.io import atomic_write_bytes, atomic_write_json
+from local_flex.scenario import ParameterError, ScenarioError
+from local_flex.training.checkpoint import (
+    CheckpointError,
+    clean_temporary_files,
+    latest_checkpoint,
+    load_checkpoint,
+    prune,
+)
+
+log = logging.getLogger(__name__)
+
+RUNNING, FAILED, LOG_FILE, CONFIG_FILE, RESUMES_FILE = "RUNNING", "FAILED", "run.log", "config.yaml", "resumes.json"
+USER_ERRORS = (ConfigError, ParameterError, ScenarioError, CheckpointError, FileNotFoundError)
+"""Errors of the user's input (config, data, files): reported as one line, no traceback."""
+SAFE_ON_RESUME = (
+    "train.iterations",
+    "train.eval_every",
+    "train.checkpoint_every",
+    "train.keep_last",
+    "train.stop_after_iterations",
+    "logger.kind",
+    "logger.project",
+    "device",
+    "resume",
+)
+"""Keys a resumed run may change; every other key keeps the run's own value (a change is refused)."""
 
 
-def run_trainer(trainer: str, overrides: list[str], run_dir: Path) -> dict:
-    """Compose ``configs/<trainer>.yaml`` with ``overrides`` and call ``trainers.<trainer>.train`` into ``run_dir``.
+STOPPED = "stopped_at"
+"""A task's results with this key stopped early on purpose (``train.stop_after_iterations``): no results file."""
 
-    Args:
-        trainer: ``"facmac"`` or ``"qlearning"``.
-        overrides: Hydra overrides, as on the command line.
-        run_dir: the run folder (created).
+
+class JobError(RuntimeError):
+    """A job stopped on bad input; its message is one line."""
+
+
+@dataclass
+class RunFolder:
+    """A run's folder (module docstring)."""
+
+    path: Path
+    resumed: bool = False
+    _handler: logging.Handler | None = None
+
+    def open(self, config_yaml: str | None) -> RunFolder:
+        """Create (or reopen) the folder, mark it running, log into it; ``config_yaml``: the resolved config of a
+        new run."""
+        self.path.mkdir(parents=True, exist_ok=True)
+        clean_temporary_files(self.path)
+        (self.path / FAILED).unlink(missing_ok=True)
+        atomic_write_bytes(self.path / RUNNING, f"{_dt.datetime.now().isoformat(timespec='seconds')}\n".encode())
+        if config_yaml is not None:
+            atomic_write_bytes(self.path / CONFIG_FILE, config_yaml.encode())
+        self._handler = logging.FileHandler(self.path / LOG_FILE)
+        self._handler.setFormatter(logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"))
+        logging.getLogger().addHandler(self._handler)
+        return self
+
+    def close(self, error: BaseException | None, finished: bool = True) -> None:
+        """Stop logging into the folder; mark it failed (with the error), finished, or (``finished=False``: stopped
+        early on purpose) leave it marked running, as a killed run is."""
+        if self._handler is not None:
+            logging.getLogger().removeHandler(self._handler)
+            self._handler.close()
+            self._handler = None
+        clean_temporary_files(self.path)
+        if error is not None:
+            atomic_write_bytes(self.path / FAILED, f"{type(error).__name__}: {error}\n".encode())
+        if finished or error is not None:
+            (self.path / RUNNING).unlink(missing_ok=True)
+
+    def record_resume(self, resume: Resume) -> list[dict]:
+        """Append this resume (checkpoint, iteration, overrides applied) to ``resumes.json``; returns them all."""
+        path = self.path / RESUMES_FILE
+        done = json.loads(path.read_text()) if path.is_file() else []
+        done.append(
+            {
+                "checkpoint": resume.checkpoint.name,
+                "iteration": int(resume.state.get("iteration", 0)),
+                "overrides": resume.overrides,
+                "at": _dt.datetime.now().isoformat(timespec="seconds"),
+            }
+        )
+        atomic_write_json(path, done)
+        return done
+
+    def write_results(self, name: str, results: dict) -> Path:
+        return atomic_write_json(self.path / name, results)
+
+
+@dataclass
+class Resume:
+    """Where a resumed run continues: its folder, the checkpoint file and its state, the overrides applied."""
+
+    folder: Path
+    checkpoint: Path
+    state: dict
+    overrides: list[str] = field(default_factory=list)
+
+
+class AlreadyFinished(Exception):
+    """The run folder already holds this finished run (a sweep run again): its results are returned as they are."""
+
+    def __init__(self, folder: Path, results: dict):
+        super().__init__(str(folder))
+        self.folder, self.results = folder, results
+
+
+@dataclass
+class JobContext:
+    """What a task gets besides its settings: :meth:`locate` then :meth:`open` its run folder, and the resume point.
+
+    A run folder that already exists (a sweep run again with the same ``hydra.sweep.dir``, or the same
+    ``output.dir``) is handled as a user of long sweeps expects: a finished run is not run again (its results are
+    returned); an interrupted one (marked ``RUNNING``) continues from its newest intact checkpoint, or starts again
+    when it has none; a failed one starts again. Its saved config must be this one (the keys of
+    :data:`SAFE_ON_RESUME` aside), else the job stops with one line naming the first key that differs.
     """
+
+    job: str
+    settings: Settings
+    resume: Resume | None = None
+    run_dir: Path | None = None
+    sweep: tuple[Path, int] | None = None
+    """``(sweep folder, job number)`` of a multirun job."""
+    run: RunFolder | None = None
+    folder: Path | None = None
+    resumes: list[dict] = field(default_factory=list)
+    """Every resume of the run so far (``resumes.json``)."""
+
+    def locate(self, n_homes: int, method: str) -> Path:
+        """The run folder (nothing is created yet): the resumed run's, ``output.dir``, or a new name (module
+        docstring). An interrupted run found there becomes :attr:`resume` (class docstring)."""
+        if self.resume is not None:
+            self.folder = self.resume.folder
+            return self.folder
+        folder = self.run_dir or self._new_folder(n_homes, method)
+        if folder.is_dir() and any(folder.iterdir()):
+            self._existing(folder)
+        self.folder = folder
+        return folder
+
+    def _existing(self, folder: Path) -> None:
+        results_file = folder / self.settings.cfg.results_file
+        saved = folder / CONFIG_FILE
+        if saved.is_file():
+            _same_settings(OmegaConf.load(saved), self.settings.cfg, folder)
+        if results_file.is_file() and not (folder / RUNNING).exists():
+            raise AlreadyFinished(folder, json.loads(results_file.read_text()))
+        found = latest_checkpoint(folder / "checkpoints") if (folder / RUNNING).exists() else None
+        if found is not None:
+            self.resume = Resume(folder, found[0], found[1], [])
+            return
+        log.info("%s holds an unfinished run without a checkpoint (or a failed one): starting it again", folder)
+        prune(folder / "checkpoints", 0)
+
+    def open(self) -> RunFolder:
+        """Create (or reopen) the run folder located by :meth:`locate`; its ``config.yaml`` is the config the run
+        goes on with (a resume's safe overrides included)."""
+        config = OmegaConf.to_yaml(self.settings.cfg, resolve=True)
+        self.run = RunFolder(self.folder, resumed=self.resume is not None).open(config)
+        if self.resume is not None:
+            self.resumes = self.run.record_resume(self.resume)
+            log.info(
+                "resuming %s from %s (overrides: %s)", self.folder, self.resume.checkpoint.name, self.resume.overrides
+            )
+        else:
+            log.info("run folder %s", self.folder)
+        return self.run
+
+    def _new_folder(self, n_homes: int, method: str) -> Path:
+        output = self.settings.output
+        if output.dir is not None:
+            return Path(output.dir)
+        name = f"{method}_n{n_homes}_seed{self.settings.seed}"
+        if self.sweep is not None:
+            return self.sweep[0] / f"{self.sweep[1]}_{name}"
+        stamp = _dt.datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
+        return Path(output.root) / self.job / f"{stamp}_{name}"
+
+
+def _same_settings(saved: DictConfig, current: DictConfig, folder: Path) -> None:
+    """Refuse to continue a run in ``folder`` whose saved config differs from ``current`` beyond the safe keys."""
+    a = OmegaConf.to_container(saved, resolve=True)
+    b = OmegaConf.to_container(current, resolve=True)
+    for key in (*SAFE_ON_RESUME, "output.dir", "output.root"):
+        for tree in (a, b):
+            *parents, leaf = key.split(".")
+            node = tree
+            for part in parents:
+                node = node.get(part, {}) if isinstance(node, dict) else {}
+            if isinstance(node, dict):
+                node.pop(leaf, None)
+    difference = _first_difference(a, b)
+    if difference is not None:
+        key, old, new = difference
+        raise ConfigError(
+            f"{folder} holds a run with other settings ({key} = {old!r} there, {new!r} now): "
+            "choose another output folder, or resume it with resume=<folder>"
+        )
+
+
+def _first_difference(a: Any, b: Any, prefix: str = "") -> tuple[str, Any, Any] | None:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b)):
+            found = _first_difference(a.get(key), b.get(key), f"{prefix}{key}.")
+            if found is not None:
+                return found
+        return None
+    return None if a == b else (prefix.rstrip("."), a, b)
+
+
+def _parsed(overrides: Sequence[str]) -> list[tuple[str, Any, str]]:
+    """``(key, value, text)`` of each command-line override."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    out = []
+    for override in OverridesParser.create().parse_overrides(list(overrides)):
+        out.append((override.key_or_group, override.value(), override.input_line))
+    return out
+
+
+def _resume(settings: Settings, overrides: Sequence[str]) -> tuple[Settings, Resume]:
+    """The settings of the run ``settings.resume`` names, with the safe overrides, and where it continues."""
+    path = Path(settings.resume)
+    if path.is_file():
+        folder, checkpoint = path.parent.parent, path
+        state = load_checkpoint(path)
+    elif path.is_dir():
+        folder = path
+        found = latest_checkpoint(folder / "checkpoints")
+        if found is None:
+            raise CheckpointError(f"resume = {str(path)!r}: no intact checkpoint in {folder / 'checkpoints'}")
+        checkpoint, state = found
+    else:
+        raise FileNotFoundError(f"resume = {str(path)!r}: no such run folder or checkpoint file")
+    saved = folder / CONFIG_FILE
+    if not saved.is_file():
+        raise FileNotFoundError(f"resume = {str(path)!r}: no {CONFIG_FILE} in the run folder {folder}")
+    cfg = OmegaConf.load(saved)
+    cfg.train.stop_after_iterations = None  # an early stop (tests of resume) does not carry over
+    applied = []
+    for key, value, text in _parsed(overrides):
+        if key not in SAFE_ON_RESUME:
+            raise ConfigError(
+                f"{key} cannot change when resuming (the run keeps its own value "
+                f"{OmegaConf.select(cfg, key, default=None)!r}); allowed on resume: {list(SAFE_ON_RESUME[:-1])}"
+            )
+        if key != "resume":
+            OmegaConf.update(cfg, key, value, force_add=False)
+            applied.append(text)
+    return check(cfg, settings.job), Resume(folder, checkpoint, state, applied)
+
+
+def run_job(
+    job: str,
+    task: Callable[[Settings, JobContext], dict],
+    cfg: DictConfig,
+    *,
+    overrides: Sequence[str] = (),
+    run_dir: str | os.PathLike | None = None,
+    sweep: tuple[Path, int] | None = None,
+) -> dict:
+    """Validate ``cfg``, resume where asked, and run ``task``; bad input raises :class:`JobError` (one line)."""
+    context = None
+    try:
+        settings = check(cfg, job)
+        resume = None
+        if job == "facmac" and settings.resume:
+            settings, resume = _resume(settings, overrides)
+        context = JobContext(job, settings, resume, Path(run_dir) if run_dir else None, sweep)
+        try:
+            results = task(settings, context)
+        except AlreadyFinished as done:
+            log.info("%s already holds this finished run: not run again", done.folder)
+            return done.results
+        if context.run is not None and STOPPED not in results:
+            results = {
+                **results,
+                "job": job,
+                "config": OmegaConf.to_container(settings.cfg, resolve=True),
+                "threads": torch.get_num_threads(),
+                "resumes": context.resumes,
+                "run_dir": str(context.run.path),
+            }
+            path = context.run.write_results(settings.cfg.results_file, results)
+            log.info("results written to %s", path)
+    except USER_ERRORS as err:
+        if context is not None and context.run is not None:
+            context.run.close(err)
+        raise JobError(str(err).splitlines()[0] if str(err) else type(err).__name__) from err
+    except BaseException as err:
+        if context is not None and context.run is not None:
+            context.run.close(err)
+        raise
+    if context.run is not None:
+        context.run.close(None, finished=STOPPED not in results)
+    return results
+
+
+def main(job: str, task: Callable[[Settings, JobContext], dict], cfg: DictConfig) -> dict:
+    """The entry point of a Hydra job: its overrides and sweep position from Hydra, a one-line error on bad input."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    hydra = HydraConfig.get()
+    sweep = None
+    if hydra.mode == RunMode.MULTIRUN:
+        sweep = (Path(hydra.sweep.dir), int(hydra.job.num))
+    try:
+        return run_job(job, task, cfg, overrides=list(hydra.overrides.task), sweep=sweep)
+    except JobError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def cli(job: str, entry: Callable[[], Any]) -> None:
+    """Run the Hydra entry point of ``job`` (``python -m trainers.<job>``) with every error of composing its config
+    (an unknown key, a missing option of a group, a malformed override) reported as one line, exit status 2."""
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    os.environ["HYDRA_FULL_ERROR"] = "1"  # Hydra raises instead of printing its own multi-line report
+    try:
+        entry()
+    except (HydraException, OmegaConfBaseException) as err:
+        print(f"error: {composition_error(err, job)}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def compose_config(job: str, overrides: Sequence[str]) -> DictConfig:
+    """The composed config of ``configs/<job>.yaml`` with ``overrides`` (as on the command line)."""
+    from hydra import compose, initialize_config_module
+
+    register_configs()
+    with initialize_config_module(config_module="configs", version_base=None):
+        return compose(job, overrides=list(overrides))
+
+
+def run_trainer(trainer: str, overrides: Sequence[str], run_dir: str | os.PathLike | None) -> dict:
+    """Run ``trainers.<trainer>`` in this process into ``run_dir`` (``None``: the job's own naming, or the resumed
+    run's folder), as ``python -m trainers.<trainer> <overrides>`` would (for benchmarks and tests)."""
     module = importlib.import_module(f"trainers.{trainer}")
-    with initialize_config_dir(config_dir=str(CONFIGS), version_base=None):
-        cfg = compose(trainer, overrides=overrides)
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    return module.train(cfg, run_dir)
+    return run_job(trainer, module.task, compose_config(trainer, overrides), overrides=list(overrides), run_dir=run_dir)
 
 
 def summary_row(results: dict) -> dict:
@@ -31,6 +384,7 @@ def summary_row(results: dict) -> dict:
     report = results["report"]
     return {
         "n_homes": report["n_homes"],
+        "method": results.get("method"),
         "savings_gbp_per_home_month": report["savings_gbp_per_home_month"]["total"],
         "savings_vs_comfort_matched_gbp_per_home_month": report["savings_vs_comfort_matched_gbp_per_home_month"][
             "total"
@@ -38,6 +392,7 @@ def summary_row(results: dict) -> dict:
         "optimum_savings_gbp_per_home_month": report["optimum_savings_gbp_per_home_month"]["total"],
         "fraction_of_optimum": report["fraction_of_optimum"],
         "fraction_of_optimum_vs_comfort_matched": report["fraction_of_optimum_vs_comfort_matched"],
+        "forecast_informed_fraction_of_optimum": report.get("forecast_informed_fraction_of_optimum"),
         "breakdown_gbp_per_home_month": report["savings_gbp_per_home_month"],
         "train_wall_clock_s": results["train_wall_clock_s"],
     }

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Mapping
@@ -20,30 +21,86 @@ from local_flex.scenario import schema
 from local_flex.scenario.forecasts import ForecastConfig
 from local_flex.scenario.params import SystemParams
 from local_flex.scenario.selection import scenario_dates, stratified_days
-from local_flex.scenario.sources import DataConfig, Dataset, load_dataset
+from local_flex.scenario.sources import Dataset, load_dataset
 
 log = logging.getLogger(__name__)
-DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 
-PERFECT = ForecastConfig(kind="perfect")
+def job_dataset(settings, *, dtype: torch.dtype = torch.float32) -> Dataset:
+    """The days of a job's validated settings (``data``, ``system``, ``n_homes``, ``seed``, ``forecast``), split."""
+    return load_dataset(settings.data, settings.system, settings.n_homes, settings.seed, settings.forecast, dtype=dtype)
 
 
-def job_dataset(cfg, *, dtype: torch.dtype = torch.float32) -> Dataset:
-    """The days of a job's config (``data``, ``system``, ``n_homes``, ``seed``, ``forecast``), split."""
-    from omegaconf import OmegaConf
+def method_label(algo, replay) -> str:
+    """The method with its demonstration setting: ``facmac``, ``facmac+demos``, ``maddpg``, ..."""
+    demos = replay.demo_days > 0 and (algo.supervised_coef > 0 or replay.demo_fraction > 0)
+    return f"{algo.loss}+demos" if demos else algo.loss
 
-    # Runs from before forecasts existed saw every day exactly: their config has no forecast group.
-    forecast_cfg = cfg.get("forecast")
-    forecast = ForecastConfig(**OmegaConf.to_container(forecast_cfg, resolve=True)) if forecast_cfg else PERFECT
-    return load_dataset(
-        DataConfig.from_dict(OmegaConf.to_container(cfg.data, resolve=True)),
-        OmegaConf.to_container(cfg.system, resolve=True),
-        cfg.get("n_homes"),
-        cfg.seed,
-        forecast,
-        dtype=dtype,
+
+def information_label(observation: ObservationConfig, forecast: ForecastConfig) -> str:
+    """What the homes are told, for tables and legends: ``paper`` (the coming day's grid cost only, no local
+    scalars) or the forecaster's kind (``perfect``, ``persistence``, ``noisy``, ``realistic``)."""
+    if tuple(observation.forecast) == ("grid_cost",) and observation.local is not None and not observation.local:
+        return "paper"
+    return forecast.kind
+
+
+def actor_spec(env, model, forecast: ForecastConfig):
+    """The :class:`~local_flex.execution.ActorSpec` of an actor built for ``env`` with ``model`` and trained on
+    what ``forecast`` tells the homes."""
+    from local_flex.execution import ActorSpec
+
+    obs = env.observations
+    return ActorSpec(
+        mode=env.mode,
+        n_steps=env.params.n_steps,
+        n_channels=obs.n_forecast,
+        horizon=obs.horizon,
+        n_local=obs.n_local,
+        kind=model.actor,
+        conv_channels=model.conv_channels,
+        hidden=tuple(model.actor_hidden),
+        forecast=tuple(obs.channels),
+        local=tuple(obs.local_names),
+        actions=tuple(zip(env.action_names, env.model.action_low, env.model.action_high)),
+        information=tuple(dataclasses.asdict(forecast).items()),
     )
+
+
+def checkpoint_signature(params: SystemParams, settings) -> dict:
+    """What a checkpoint must agree on with the run that loads it (fleet, mode, devices, networks, loss)."""
+    from local_flex.system import compile_system
+
+    model, obs = settings.model, settings.observation
+    return {
+        "n_homes": params.n_homes,
+        "mode": settings.mode,
+        "actions": list(compile_system(params).action_names),
+        "observation": [list(obs.forecast), None if obs.local is None else list(obs.local), obs.horizon_steps],
+        "loss": settings.algo.loss,
+        "model": [
+            model.actor,
+            list(model.actor_hidden),
+            model.critic,
+            list(model.critic_hidden),
+            model.mixer,
+            model.n_critics,
+        ],
+    }
+
+
+def check_signature(state: Mapping[str, Any], signature: Mapping[str, Any], path) -> None:
+    """Refuse a checkpoint whose signature differs from the run's, naming the first difference and both values."""
+    from local_flex.training.checkpoint import CheckpointError
+
+    saved = state.get("signature")
+    if saved is None:
+        raise CheckpointError(f"checkpoint {path}: written by an older version (no signature); start a new run")
+    for key, value in signature.items():
+        if saved.get(key) != value:
+            raise CheckpointError(
+                f"checkpoint {path}: {key} {saved.get(key)!r} in the checkpoint, {value!r} in the config"
+            )
 
 
 def demonstration_days(days: TensorDictBase, count: int, seed: int) -> torch.Tensor:
@@ -51,20 +108,6 @@ def demonstration_days(days: TensorDictBase, count: int, seed: int) -> torch.Ten
     first ``count`` in date order (with real data those would cover one season)."""
     count = min(count, int(days.batch_size[0]))
     return torch.tensor(stratified_days(scenario_dates(days), count, seed + 11), dtype=torch.int64)
-
-
-def observation_config(config: Mapping[str, Any]) -> ObservationConfig:
-    known = {"forecast", "local", "horizon_steps", "full_state"}
-    unknown = sorted(set(config) - known)
-    if unknown:
-        raise ValueError(f"unknown field observation.{unknown[0]}; valid: {sorted(known)}")
-    local = config.get("local")
-    return ObservationConfig(
-        forecast=tuple(config.get("forecast", ("grid_cost",))),
-        local=None if local is None else tuple(local),
-        horizon_steps=config.get("horizon_steps"),
-        full_state=bool(config.get("full_state", False)),
-    )
 
 
 def fleet_days(n_homes: int, max_days: int, home_days: int | None, min_days: int) -> int:

@@ -9,13 +9,12 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 
 from local_flex.envs import FlexEnv, ObservationConfig
 from local_flex.execution import ActorSpec, HomeController, save_actor
 from local_flex.modules.actors import make_actor
 from local_flex.scenario import BatteryParams, SystemParams, generate_scenario, save_csv_scenario
-from trainers.evaluate import evaluate
+from local_flex.training.runs import run_trainer
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = str(ROOT / "configs")
@@ -65,10 +64,7 @@ def actor_file(tmp_path_factory):
 
 
 def run(overrides, out):
-    with initialize_config_dir(config_dir=CONFIGS, version_base=None):
-        cfg = compose("evaluate", overrides=overrides)
-    out.mkdir(parents=True, exist_ok=True)
-    return evaluate(cfg, out)
+    return run_trainer("evaluate", overrides, out)
 
 
 def test_every_day_of_user_data_without_a_policy(user_data, tmp_path, capsys):
@@ -89,7 +85,9 @@ def test_an_actor_trained_elsewhere_on_user_data_uses_its_own_settings(user_data
         tmp_path,
     )
     table = capsys.readouterr().out
-    assert results["information"]["kind"] == "persistence"  # the actor's, not the config's default
+    assert (
+        results["information"] == "persistence" and results["forecast"]["kind"] == "persistence"
+    )  # the actor's, not the config's default
     assert "trained" in table and table.count("baseline: inflexible") == 1
     assert results["report"]["name"] == "trained" and results["report"]["fraction_of_optimum"] is not None
     assert results["policy"] == str(actor_file)
@@ -106,7 +104,7 @@ def test_the_command_line(user_data, actor_file, tmp_path):
             f"data.path={user_data}",
             "data.eval_days=3",
             f"policy={actor_file}",
-            f"hydra.run.dir={out}",
+            f"output.dir={out}",
         ],
         check=True,
         cwd=ROOT,

@@ -1,7 +1,6 @@
 import pytest
 import torch
 from helpers import heterogeneous_params, random_scenario
-from hydra import compose, initialize_config_dir
 from torchrl.envs.utils import step_mdp
 
 from local_flex.envs import FlexEnv, ObservationConfig
@@ -113,25 +112,9 @@ def test_greedy_policy_follows_the_table_and_state_is_the_cost_level():
 
 @pytest.mark.parametrize("method", ["iql", "oiq", "omq"])
 def test_qlearning_trainer_runs_every_method(tmp_path, method):
-    from pathlib import Path
+    from local_flex.training.runs import run_trainer
 
-    from trainers.qlearning import train
-
-    configs = str(Path(__file__).resolve().parents[2] / "configs")
-    with initialize_config_dir(config_dir=configs, version_base=None):
-        cfg = compose(
-            "qlearning",
-            overrides=[
-                f"method={method}",
-                "n_homes=3",
-                "data.train_days=16",
-                "data.eval_days=4",
-                "iterations=4",
-                "eval_every=4",
-                "days_per_iteration=4",
-                "optimum_days=8",
-            ],
-        )
-    results = train(cfg, tmp_path)
+    overrides = [f"method={method}", "n_homes=3", "data.train_days=16", "data.eval_days=4", "iterations=4"]
+    results = run_trainer("qlearning", [*overrides, "eval_every=4", "days_per_iteration=4", "optimum_days=8"], tmp_path)
     assert results["report"]["n_homes"] == 3 and (tmp_path / "qtables.pt").exists()
     assert "fraction_of_optimum" in results["report"]

@@ -145,10 +145,10 @@ def test_day_ahead_targets_are_rewards_whatever_the_smoothing():
 # ---------------------------------------------------------------- delayed actor updates
 def test_policy_delay_steps_the_actor_and_targets_every_kth_update_only():
     torch.manual_seed(0)
-    env = make_env()
+    env = make_env("hourly")  # targets bootstrap only in hourly mode (day-ahead keeps no target networks)
     model = ModelConfig(actor_hidden=(16,), critic_hidden=(16,), mixer_embed_dim=4)
     learner = build_learner(env, small_actor(env), model, AlgoConfig(policy_delay=3, tau=0.5), OptimConfig())
-    batch = mark(transitions(env, learner.actor, 1), demo=False)
+    batch = mark(transitions(env, learner.actor, 3), demo=False)
 
     def snapshot(params):
         return [p.detach().clone() for p in params.values(True, True)]
@@ -292,14 +292,12 @@ def test_new_config_fields_are_validated():
 
 
 def test_exploration_schedule_decays_linearly_to_its_final_value():
-    from omegaconf import OmegaConf
+    from local_flex.training.config import CollectConfig
 
-    from trainers.facmac import exploration_sigma
-
-    constant = OmegaConf.create({"exploration_sigma": 0.3, "sigma_final": None, "sigma_decay_iterations": None})
-    assert [exploration_sigma(constant, i) for i in (0, 50)] == [0.3, 0.3]
-    decay = OmegaConf.create({"exploration_sigma": 0.3, "sigma_final": 0.1, "sigma_decay_iterations": 10})
-    assert [round(exploration_sigma(decay, i), 6) for i in (0, 5, 10, 40)] == [0.3, 0.2, 0.1, 0.1]
+    constant = CollectConfig(exploration_sigma=0.3)
+    assert [constant.sigma(i) for i in (0, 50)] == [0.3, 0.3]
+    decay = CollectConfig(exploration_sigma=0.3, sigma_final=0.1, sigma_decay_iterations=10)
+    assert [round(decay.sigma(i), 6) for i in (0, 5, 10, 40)] == [0.3, 0.2, 0.1, 0.1]
 
 
 def test_validation_days_are_neither_training_nor_evaluation_days():
@@ -312,3 +310,19 @@ def test_validation_days_are_neither_training_nor_evaluation_days():
     for other in (train, evaluation):
         assert not any(torch.equal(v, o) for v in validation[price] for o in other[price])
     assert load_dataset(DataConfig(train_days=10, eval_days=5), {}, 2, seed=0).validation is None
+
+
+def test_day_ahead_keeps_no_target_networks_and_its_target_is_the_reward():
+    """Day-ahead episodes are one step: nothing bootstraps, so the loss keeps no target copies (lighter updates and
+    checkpoints) and regresses Q_tot on the reward."""
+    torch.manual_seed(0)
+    env = make_env()
+    model = ModelConfig(actor_hidden=(16,), critic_hidden=(16,), mixer_embed_dim=4)
+    learner = build_learner(env, small_actor(env), model, AlgoConfig(), OptimConfig())
+    assert learner.target_updater is None
+    assert not any("target" in key for key in learner.loss.state_dict())
+    batch = mark(transitions(env, learner.actor, 1), demo=False)
+    reward = batch.get(("next", "reward")).squeeze(-1)
+    torch.testing.assert_close(learner.loss._target_value(batch), reward)
+    hourly = build_learner(make_env("hourly"), small_actor(make_env("hourly")), model, AlgoConfig(), OptimConfig())
+    assert hourly.target_updater is not None and any("target" in key for key in hourly.loss.state_dict())

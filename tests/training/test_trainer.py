@@ -7,12 +7,10 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 
 from local_flex.scenario import SystemParams, generate_scenario, save_csv_scenario
-from trainers.facmac import train
+from local_flex.training.runs import JobError, run_trainer
 
-CONFIGS = str(Path(__file__).resolve().parents[2] / "configs")
 TINY = [
     "n_homes=3",
     "data.train_days=24",
@@ -30,11 +28,7 @@ TINY = [
 
 
 def run(tmp_path: Path, overrides: list[str], name: str = "run") -> dict:
-    run_dir = tmp_path / name
-    with initialize_config_dir(config_dir=CONFIGS, version_base=None):
-        cfg = compose("facmac", overrides=[*TINY, f"cache_dir={tmp_path / 'cache'}", *overrides])
-    run_dir.mkdir(parents=True, exist_ok=True)
-    return train(cfg, run_dir)
+    return run_trainer("facmac", [*TINY, f"cache_dir={tmp_path / 'cache'}", *overrides], tmp_path / name)
 
 
 def test_training_beats_both_baselines_on_held_out_days(tmp_path):
@@ -47,7 +41,7 @@ def test_training_beats_both_baselines_on_held_out_days(tmp_path):
         "train.iterations=40",
         "seed=0",
         f"cache_dir={tmp_path / 'cache'}",
-        f"hydra.run.dir={tmp_path / 'run'}",
+        f"output.dir={tmp_path / 'run'}",
     ]
     subprocess.run(
         cmd, check=True, capture_output=True, text=True, timeout=300, cwd=Path(__file__).resolve().parents[2]
@@ -63,12 +57,7 @@ def test_training_beats_both_baselines_on_held_out_days(tmp_path):
 def test_resume_ends_where_the_uninterrupted_run_does(tmp_path):
     whole = run(tmp_path, ["train.iterations=6"], "whole")
     run(tmp_path, ["train.iterations=6", "train.stop_after_iterations=4"], "killed")
-    with initialize_config_dir(config_dir=CONFIGS, version_base=None):
-        cfg = compose(
-            "facmac",
-            overrides=[*TINY, f"cache_dir={tmp_path / 'cache'}", "train.iterations=6", f"resume={tmp_path / 'killed'}"],
-        )
-    resumed = train(cfg, tmp_path / "killed")
+    resumed = run_trainer("facmac", [f"resume={tmp_path / 'killed'}"], None)
     a = torch.load(tmp_path / "whole" / "actor.pt", weights_only=True)["state_dict"]
     b = torch.load(tmp_path / "killed" / "actor.pt", weights_only=True)["state_dict"]
     for key in a:
@@ -107,10 +96,11 @@ def test_trains_on_a_csv_scenario(tmp_path):
 
 
 def test_bad_config_values_name_the_field(tmp_path):
-    with pytest.raises(ValueError, match="algo.loss = 'ppo'"):
+    with pytest.raises(JobError, match="algo.loss = 'ppo'"):
         run(tmp_path, ["algo.loss=ppo"])
-    with pytest.raises(ValueError, match="unknown field model.actors"):
+    with pytest.raises(JobError, match="unknown config key 'model.actors'"):
         run(tmp_path, ["+model.actors=conv"])
+    assert not (tmp_path / "run").exists()
 
 
 def test_training_without_demonstrations_never_calls_the_solver(tmp_path, monkeypatch):
