@@ -25,19 +25,7 @@ from local_flex.training.runs import run_trainer, summary_row
 
 METHODS = {"facmac": ("facmac", []), "omq": ("qlearning", ["method=omq"])}
 QUICK = {
-    "facmac": [
-        "data.train_days=16",
-        "data.eval_days=4",
-        "replay.demo_days=4",
-        "collect.days_per_iteration=4",
-        "train.iterations=3",
-        "train.warmup_iterations=1",
-        "train.updates_per_iteration=2",
-        "train.eval_every=3",
-        "replay.batch_days=8",
-        "model.actor_hidden=[16,16]",
-        "model.critic_hidden=[16]",
-    ],
+    "facmac": ["preset=quick"],  # configs/preset/quick.yaml
     "omq": [
         "data.train_days=16",
         "data.eval_days=4",
@@ -74,7 +62,7 @@ def main() -> None:
                         [*overrides, *extra, *cache, f"n_homes={n}", f"seed={seed}"],
                         runs_dir / f"{method}_n{n}_s{seed}",
                     )
-                    row = {"method": method, "seed": seed, **summary_row(results)}
+                    row = {**summary_row(results), "method": method, "label": results.get("method"), "seed": seed}
                     rows.append(row)
                     print(
                         f"{n:5d} {seed:4d} {method:>7s} {row['savings_gbp_per_home_month']:8.2f} "

@@ -45,20 +45,7 @@ METHODS: dict[str, list[str]] = {
 DEFAULT_METHODS = ["facmac", "facmac_demo", "maddpg", "iddpg"]
 TARGETS = {"facmac": 0.8, "facmac_hourly": 0.6, "facmac_hourly_demo": 0.9}
 TARGET_TRAIN_S = 600.0
-QUICK = [
-    "data.train_days=16",
-    "data.eval_days=4",
-    "data.val_days=4",
-    "replay.demo_days=4",
-    "collect.days_per_iteration=4",
-    "train.iterations=3",
-    "train.warmup_iterations=1",
-    "train.updates_per_iteration=2",
-    "train.eval_every=3",
-    "replay.batch_days=8",
-    "model.actor_hidden=[16,16]",
-    "model.critic_hidden=[16]",
-]
+QUICK = ["preset=quick"]  # configs/preset/quick.yaml: a tiny problem (seconds), for CI
 
 
 def run_one(method: str, overrides: list[str], workdir: Path, name: str) -> dict:

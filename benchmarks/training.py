@@ -29,19 +29,7 @@ TARGET_FRACTION = 0.8
 TARGET_WALL_CLOCK_S = 15 * 60
 # The ablation presets of configs/ablation/ (conv/linear x hysteresis on/off x supervised loss on/off).
 ABLATION = ["conv_hyst_sup", "conv_hyst", "conv_sup", "conv", "linear_hyst_sup", "linear_hyst", "linear_sup", "linear"]
-QUICK = [
-    "data.train_days=16",
-    "data.eval_days=4",
-    "replay.demo_days=4",
-    "collect.days_per_iteration=4",
-    "train.iterations=3",
-    "train.warmup_iterations=1",
-    "train.updates_per_iteration=2",
-    "train.eval_every=3",
-    "replay.batch_days=8",
-    "model.actor_hidden=[16,16]",
-    "model.critic_hidden=[16]",
-]
+QUICK = ["preset=quick"]  # configs/preset/quick.yaml: a tiny problem (seconds), for CI
 
 
 def run(overrides: list[str], workdir: Path, name: str) -> dict:

@@ -46,7 +46,9 @@ def test_multirun_sweep_aggregates_into_table_figures_and_page(tmp_path):
     sweep("trainers.qlearning", ["method=iql,omq", "seed=0,1", *TINY_Q], tmp_path / "q", tmp_path / "cache")
     sweep("trainers.facmac", ["seed=0", *TINY_F], tmp_path / "f", tmp_path / "cache")
     runs = load_runs([tmp_path / "q", tmp_path / "f"])
-    assert len(runs) == 5 and set(runs["method"]) == {"iql", "omq", "facmac"}
+    assert len(runs) == 5 and set(runs["method"]) == {"iql", "omq", "facmac+demos"}
+    assert set(runs["information"]) == {"realistic"}
+    assert "FACMAC + demos, info=realistic" in set(runs["label"])
     summary = summarise(runs)
     omq = summary[summary["method"] == "omq"].iloc[0]
     assert omq["seeds"] == 2 and omq["savings_p25"] <= omq["savings_median"] <= omq["savings_p75"]
@@ -79,14 +81,16 @@ def test_multirun_sweep_aggregates_into_table_figures_and_page(tmp_path):
         timeout=600,
     )
     page = (out / "results.md").read_text()
-    assert "| omq | 2 | 2 |" in page and "python -m trainers.qlearning -m ..." in page
+    assert "| OMQ, info=realistic | 2 | 2 |" in page and "python -m trainers.qlearning -m ..." in page
+    assert "- FACMAC + demos, info=realistic: >= 80% of the optimum's savings" not in page  # fleets < 10 only
+    assert "hand-written page" in page and "Where these figures differ" not in page
     assert "\nRan two at a time.\n" in page
     for name in ("savings_vs_homes", "training_time_vs_homes", "example_day", "ablation"):
         assert (out / "figures" / f"{name}.png").stat().st_size > 1000
     assert set(json.loads((out / "results" / "summary.json").read_text())["exponents_n_ge_10"]) == {
-        "iql",
-        "omq",
-        "facmac",
+        "IQL, info=realistic",
+        "OMQ, info=realistic",
+        "FACMAC + demos, info=realistic",
     }
 
 
@@ -95,3 +99,10 @@ def test_cluster_launcher_config_dispatches_through_submitit(tmp_path):
     # submitit_local runs the same dispatch path as SLURM, on this machine.
     sweep("trainers.qlearning", ["hydra/launcher=submitit_local", "method=iql", *TINY_Q], tmp_path / "q", tmp_path)
     assert len(load_runs([tmp_path / "q"])) == 1
+
+
+def test_a_report_goes_to_a_new_folder_by_default_never_over_the_committed_page():
+    from trainers.report import default_out
+
+    out = default_out()
+    assert out.parts[0] == "reports" and len(out.parts) == 2 and "docs" not in out.parts

@@ -7,7 +7,9 @@ value and what is allowed.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import types
 import typing
 from collections.abc import Mapping, Sequence
@@ -16,7 +18,7 @@ from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
-from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException
+from omegaconf.errors import ConfigAttributeError, ConfigKeyError
 
 from local_flex.config.jobs import JOBS
 from local_flex.config.schema import plain
@@ -44,9 +46,20 @@ class ConfigError(ValueError):
     """A configuration key has a value that is not allowed (or does not exist); the message is one line."""
 
 
+@functools.cache
+def schema_of(job: str) -> DictConfig:
+    """The structured config of ``job`` (built once)."""
+    return OmegaConf.structured(JOBS[job])
+
+
+@functools.cache
+def _defaults(job: str) -> dict:
+    return OmegaConf.to_container(schema_of(job), resolve=True)
+
+
 def unknown_key(key: str, job: str) -> ConfigError:
     """The error of a key that the schema of ``job`` does not have, listing the keys beside it."""
-    schema = OmegaConf.structured(JOBS[job])
+    schema = schema_of(job)
     parent = key.rsplit(".", 1)[0] if "." in key else ""
     node = OmegaConf.select(schema, parent) if parent else schema
     valid = sorted(node.keys()) if isinstance(node, DictConfig) else []
@@ -54,17 +67,27 @@ def unknown_key(key: str, job: str) -> ConfigError:
     return ConfigError(f"unknown config key {key!r}; the keys{where} are {valid}")
 
 
+def _fill(defaults: dict, values: Mapping, job: str, prefix: str = "") -> dict:
+    for key, value in values.items():
+        if key not in defaults:
+            raise unknown_key(f"{prefix}{key}", job)
+        if isinstance(defaults[key], dict) and isinstance(value, Mapping):
+            _fill(defaults[key], value, job, f"{prefix}{key}.")
+        else:
+            defaults[key] = value
+    return defaults
+
+
+def merged_values(cfg: DictConfig | Mapping, job: str) -> dict:
+    """``cfg`` as plain values over the schema of ``job``: every key and default present, an unknown key refused."""
+    values = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else copy.deepcopy(dict(cfg))
+    values.pop("hydra", None)
+    return _fill(copy.deepcopy(_defaults(job)), values, job)
+
+
 def merged(cfg: DictConfig | Mapping, job: str) -> DictConfig:
-    """``cfg`` merged onto the schema of ``job``: every key and default present, an unknown key refused."""
-    schema = OmegaConf.structured(JOBS[job])
-    container = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg)
-    container.pop("hydra", None)
-    try:
-        return OmegaConf.merge(schema, container)
-    except (ConfigKeyError, ConfigAttributeError) as err:
-        raise unknown_key(getattr(err, "full_key", None) or str(err).split("'")[1], job) from None
-    except OmegaConfBaseException as err:  # pragma: no cover - a malformed override
-        raise ConfigError(f"bad configuration: {str(err).splitlines()[0]}") from None
+    """:func:`merged_values` as a config."""
+    return OmegaConf.create(merged_values(cfg, job))
 
 
 def composition_error(err: Exception, job: str) -> ConfigError:
@@ -145,14 +168,17 @@ def build(cls: type, values: Mapping[str, Any], group: str):
         raise ConfigError(text if group.split(".")[0] in text else f"{group}: {text}") from None
 
 
-def _system(cfg: DictConfig) -> dict:
-    """The ``system`` group as a plain dict, checked with a provisional fleet size (the data may set the real one)."""
-    system = OmegaConf.to_container(cfg.system, resolve=True)
+def _system(cfg: DictConfig) -> tuple[dict, SystemParams]:
+    """The ``system`` group as a plain dict and parameters checked with a provisional fleet size: ``n_homes``, else
+    (CSV data, whose files set the fleet) the length of any per-home list, else the generated fleet's default."""
+    from local_flex.scenario.sources import DEFAULT_N_HOMES
+
+    system = copy.deepcopy(cfg["system"])
     n_homes = cfg.n_homes
     if n_homes is not None and (isinstance(n_homes, bool) or not isinstance(n_homes, int) or n_homes < 1):
         raise ConfigError(f"n_homes = {n_homes!r}: must be a whole number >= 1 (or null: from the data)")
     provisional = n_homes
-    if provisional is None:  # the length of any per-home list, else one home
+    if provisional is None and cfg.data.kind == "csv":
         lengths = [
             len(v)
             for group in system.values()
@@ -162,11 +188,11 @@ def _system(cfg: DictConfig) -> dict:
         ]
         provisional = lengths[0] if lengths else 1
     try:
-        SystemParams.from_dict({**system, "n_homes": provisional})
+        params = SystemParams.from_dict({**system, "n_homes": provisional or DEFAULT_N_HOMES})
     except (ValueError, TypeError) as err:
         text = str(err).splitlines()[0]
         raise ConfigError(f"system.{text}" if not text.startswith(("system", "n_homes")) else text) from None
-    return system
+    return system, params
 
 
 def _device(value) -> str:
@@ -208,11 +234,19 @@ class Settings:
         raise AttributeError(name)
 
 
+class _Values(dict):
+    """Plain config values with attribute access (``cfg.train.iterations``)."""
+
+    def __getattr__(self, name: str):
+        value = self[name]
+        return _Values(value) if isinstance(value, dict) else value
+
+
 def check(cfg: DictConfig | Mapping, job: str) -> Settings:
     """Validate a composed config of ``job`` (module docstring); nothing is created or loaded."""
-    cfg = merged(cfg, job)
+    cfg = _Values(merged_values(cfg, job))
     groups: dict[str, Any] = {"seed": _seed(cfg.seed), "device": _device(cfg.device), "n_homes": cfg.n_homes}
-    system = _system(cfg)
+    system, params = _system(cfg)
     data = build(DataConfig, cfg.data, "data")
     forecast = build(ForecastConfig, cfg.forecast, "forecast")
     output = build(OutputConfig, cfg.output, "output")
@@ -234,7 +268,7 @@ def check(cfg: DictConfig | Mapping, job: str) -> Settings:
             groups[name] = build(cls, cfg[name], name)
         observation = build(ObservationConfig, cfg.observation, "observation")
         try:
-            observation.validate(cfg.mode, SystemParams.from_dict({**system, "n_homes": 1}).n_steps)
+            observation.validate(cfg.mode, params.n_steps)
         except ValueError as err:
             raise ConfigError(str(err)) from None
         groups["observation"] = observation
@@ -242,9 +276,11 @@ def check(cfg: DictConfig | Mapping, job: str) -> Settings:
             raise ConfigError("model.critic = 'conv' reads a day plan: it needs mode = day_ahead")
         if cfg.resume is not None and not isinstance(cfg.resume, str):
             raise ConfigError(f"resume = {cfg.resume!r}: must be a run folder or a checkpoint file")
-        groups.update(mode=cfg.mode, resume=cfg.resume, cache_dir=str(cfg.cache_dir))
+        if not isinstance(cfg.cache_dir, str) or not cfg.cache_dir:
+            raise ConfigError(f"cache_dir = {cfg.cache_dir!r}: must be a folder")
+        groups.update(mode=cfg.mode, resume=cfg.resume, cache_dir=cfg.cache_dir)
     elif job == "qlearning":
-        values = {**OmegaConf.to_container(cfg.qlearning, resolve=True), "method": cfg.method}
+        values = {**cfg.qlearning, "method": cfg.method}
         groups["qlearning"] = build(QLearningConfig, values, "qlearning")
         for name in ("days_per_iteration", "iterations", "optimum_days", "optimum_home_days", "min_days", "eval_every"):
             value = cfg[name]
@@ -253,13 +289,16 @@ def check(cfg: DictConfig | Mapping, job: str) -> Settings:
             groups[name] = value
         groups["logger"] = build(LoggerConfig, cfg.logger, "logger")
     elif job == "evaluate":
-        if cfg.dtype not in DTYPES:
+        if not isinstance(cfg.dtype, str) or cfg.dtype not in DTYPES:
             raise ConfigError(f"dtype = {cfg.dtype!r}: must be one of {list(DTYPES)}")
         for name in ("override_information", "optimum"):
             if not isinstance(cfg[name], bool):
                 raise ConfigError(f"{name} = {cfg[name]!r}: must be true or false")
         if isinstance(cfg.example_day, bool) or not isinstance(cfg.example_day, int) or cfg.example_day < 0:
             raise ConfigError(f"example_day = {cfg.example_day!r}: must be a whole number >= 0")
+        for name in ("policy", "name"):
+            if cfg[name] is not None and (not isinstance(cfg[name], str) or not cfg[name]):
+                raise ConfigError(f"{name} = {cfg[name]!r}: must be a text (or null)")
         groups.update(dtype=DTYPES[cfg.dtype], policy=cfg.policy, name=cfg.name)
         groups.update(override_information=cfg.override_information, optimum=cfg.optimum, example_day=cfg.example_day)
     if "logger" in groups:
@@ -267,4 +306,4 @@ def check(cfg: DictConfig | Mapping, job: str) -> Settings:
             check_logger_available(groups["logger"])
         except ValueError as err:
             raise ConfigError(str(err)) from None
-    return Settings(job, cfg, system, data, forecast, output, groups)
+    return Settings(job, OmegaConf.create(dict(cfg)), system, data, forecast, output, groups)

@@ -125,14 +125,12 @@ class ObservationConfig:
 
     def validate(self, mode: str, n_steps: int) -> None:
         if not self.forecast:
-            raise ValueError("observation.forecast: at least one forecast channel is needed (e.g. 'grid_cost')")
+            raise ValueError("observation.forecast = []: at least one forecast channel is needed (e.g. 'grid_cost')")
         for name in self.forecast:
             if name not in FORECAST_FEATURES:
                 raise ValueError(f"observation.forecast: unknown channel {name!r}; valid: {sorted(FORECAST_FEATURES)}")
         valid_local = HOURLY_LOCAL_FEATURES if mode == "hourly" else DAY_AHEAD_LOCAL_FEATURES
         local = self.local_features(mode)
-        if not local:
-            raise ValueError("observation.local: at least one local feature is needed")
         for name in local:
             if name not in valid_local:
                 raise ValueError(
@@ -187,7 +185,10 @@ class ObservationBuilder:
         for dev in tables.model.devices:
             self._hourly.update(dev.hourly_features(dt_h))
         if mode == "day_ahead":
-            self._day_local = torch.stack([self._day_feature(n) for n in self.local_names], dim=-1)  # [D, n, k]
+            self._day_local = _stacked(
+                [self._day_feature(n) for n in self.local_names],
+                like=torch.zeros(tables.n_days, tables.n_homes, dtype=tables.dtype, device=tables.device),
+            )
 
     def _day_feature(self, name: str) -> torch.Tensor:
         """A day-ahead local feature ``[days, n]`` (zeros for a device no home has)."""
@@ -261,8 +262,16 @@ class ObservationBuilder:
                 return self._hourly[name](state, windows, c)
             return torch.zeros(b, n, dtype=dtype, device=device)  # a device no home of the fleet has
 
-        return torch.stack([feature(name) for name in self.local_names], dim=-1)
+        empty = torch.zeros(b, n, dtype=dtype, device=device)
+        return _stacked([feature(name) for name in self.local_names], like=empty)
 
     def day_local(self, day: torch.Tensor) -> torch.Tensor:
         """Local scalars ``[B, n, k]`` in day-ahead mode."""
         return self._day_local[day]
+
+
+def _stacked(features: list[torch.Tensor], like: torch.Tensor) -> torch.Tensor:
+    """The local features ``[..., k]`` (``k = 0``: no local scalar, as in the paper's information setting)."""
+    if not features:
+        return like.new_zeros((*like.shape, 0))
+    return torch.stack(features, dim=-1)

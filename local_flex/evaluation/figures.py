@@ -15,26 +15,13 @@ import pandas as pd  # noqa: E402
 
 from local_flex.evaluation.results import growth_exponent  # noqa: E402
 
-METHOD_LABELS = {
-    "facmac": "FACMAC (factored critic)",
-    "maddpg": "MADDPG-style critic",
-    "iddpg": "independent DDPG",
-    "omq": "OMQ (optimisation-informed, marginal rewards)",
-    "oiq": "OIQ (optimisation-informed Q-learning)",
-    "iql": "IQL (independent Q-learning)",
-}
-
-
-def _label(method: str) -> str:
-    return METHOD_LABELS.get(method, method)
-
 
 def savings_vs_homes(summary: pd.DataFrame, path: Path) -> Path:
     """(a) Median savings per home per month with p25-p75 bands, per method; the optimum dashed."""
     fig, ax = plt.subplots(figsize=(7, 4.2))
-    for method, group in summary.groupby("method"):
+    for label, group in summary.groupby("label"):
         group = group.sort_values("n_homes")
-        ax.plot(group["n_homes"], group["savings_median"], marker="o", label=_label(method))
+        ax.plot(group["n_homes"], group["savings_median"], marker="o", label=label)
         ax.fill_between(group["n_homes"], group["savings_p25"], group["savings_p75"], alpha=0.2)
     best = summary.groupby("n_homes")["optimum_savings_median"].median().sort_index()
     ax.plot(best.index, best.values, "k--", label="omniscient optimum")
@@ -50,12 +37,12 @@ def time_vs_homes(summary: pd.DataFrame, path: Path, fit_from: int = 10) -> tupl
     """(b) Training wall-clock against fleet size (log-log), with the fitted growth exponent per method."""
     fig, ax = plt.subplots(figsize=(7, 4.2))
     exponents = {}
-    for method, group in summary.groupby("method"):
+    for label, group in summary.groupby("label"):
         group = group.sort_values("n_homes")
         fit = group[group["n_homes"] >= fit_from]
         b = growth_exponent(fit["n_homes"].to_numpy(), fit["train_s_median"].to_numpy())
-        exponents[method] = b
-        ax.plot(group["n_homes"], group["train_s_median"], marker="o", label=f"{_label(method)}: ~n^{b:.2f}")
+        exponents[label] = b
+        ax.plot(group["n_homes"], group["train_s_median"], marker="o", label=f"{label}: ~n^{b:.2f}")
         ax.fill_between(group["n_homes"], group["train_s_p25"], group["train_s_p75"], alpha=0.2)
     ax.set_xscale("log")
     ax.set_yscale("log")

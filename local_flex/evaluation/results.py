@@ -1,4 +1,10 @@
-"""Collect the results JSON of many runs into one table (pandas) and summarise them per method and fleet size."""
+"""Collect the results JSON of many runs into one table (pandas) and summarise them per method, information setting
+and fleet size.
+
+Every row names its method with its demonstration setting (``facmac``, ``facmac+demos``, ``omq``, ...) and what the
+homes were told (``information``: ``perfect``, ``persistence``, ``noisy``, ``realistic`` or ``paper``), so that no
+table or legend mixes a variant that imitates the optimum or sees its own future with one that does not.
+"""
 
 from __future__ import annotations
 
@@ -13,11 +19,40 @@ import pandas as pd
 RESULTS_NAME = "results.json"
 
 
-def method_name(config: dict) -> str:
-    """``facmac`` / ``maddpg`` / ``iddpg`` for the actor-critic trainer, ``iql`` / ``oiq`` / ``omq`` for tabular."""
-    if "algo" in config:
-        return config["algo"]["loss"]
-    return config["method"]
+METHOD_LABELS = {
+    "facmac": "FACMAC",
+    "maddpg": "MADDPG-style critic",
+    "iddpg": "independent DDPG",
+    "omq": "OMQ",
+    "oiq": "OIQ",
+    "iql": "IQL",
+}
+DEMOS = "+demos"
+
+
+def method_name(blob: dict) -> str:
+    """The method of a run's results with its demonstration setting: ``facmac``, ``facmac+demos``, ``omq``, ...
+
+    Results written before the label existed are named from their config."""
+    if blob.get("method"):
+        return blob["method"]
+    config = blob["config"]
+    if "algo" not in config:
+        return config["method"]
+    demos = config["replay"]["demo_days"] > 0 and config["algo"]["supervised_coef"] > 0
+    return config["algo"]["loss"] + (DEMOS if demos else "")
+
+
+def information_name(blob: dict) -> str:
+    """What the homes of a run were told (results from before forecasts saw every day exactly: ``perfect``)."""
+    return blob.get("information") or blob["config"].get("forecast", {}).get("kind", "perfect")
+
+
+def run_label(method: str, information: str) -> str:
+    """The label of a method and information setting in tables and legends, e.g. ``FACMAC + demos, info=paper``."""
+    base, demos, _ = method.partition(DEMOS)
+    name = METHOD_LABELS.get(base, base) + (" + demos" if demos else "")
+    return f"{name}, info={information}"
 
 
 def load_runs(folders: list[str | os.PathLike]) -> pd.DataFrame:
@@ -30,9 +65,12 @@ def load_runs(folders: list[str | os.PathLike]) -> pd.DataFrame:
                 continue
             config, report = blob["config"], blob["report"]
             ablation = config.get("ablation") if isinstance(config.get("ablation"), str) else None
+            method, information = method_name(blob), information_name(blob)
             rows.append(
                 {
-                    "method": method_name(config),
+                    "method": method,
+                    "information": information,
+                    "label": run_label(method, information),
                     "ablation": ablation or _ablation_from_config(config),
                     "n_homes": report["n_homes"],
                     "seed": config["seed"],
@@ -43,6 +81,7 @@ def load_runs(folders: list[str | os.PathLike]) -> pd.DataFrame:
                     "optimum_savings": report.get("optimum_savings_gbp_per_home_month", {}).get("total", math.nan),
                     "fraction_of_optimum": _nan(report.get("fraction_of_optimum")),
                     "fraction_vs_comfort": _nan(report.get("fraction_of_optimum_vs_comfort_matched")),
+                    "forecast_informed_fraction": _nan(report.get("forecast_informed_fraction_of_optimum")),
                     "bill": report["savings_gbp_per_home_month"]["bill"],
                     "emissions": report["savings_gbp_per_home_month"]["emissions"],
                     "battery_depreciation": report["savings_gbp_per_home_month"]["battery_depreciation"],
@@ -70,7 +109,7 @@ def _ablation_from_config(config: dict) -> str | None:
     return name
 
 
-def summarise(runs: pd.DataFrame, by: tuple[str, ...] = ("method", "n_homes")) -> pd.DataFrame:
+def summarise(runs: pd.DataFrame, by: tuple[str, ...] = ("method", "information", "label", "n_homes")) -> pd.DataFrame:
     """Median and p25-p75 of savings, fraction of the optimum and training time per group (and the seed count)."""
 
     def q(p):
@@ -81,6 +120,7 @@ def summarise(runs: pd.DataFrame, by: tuple[str, ...] = ("method", "n_homes")) -
         "savings_vs_comfort",
         "fraction_of_optimum",
         "fraction_vs_comfort",
+        "forecast_informed_fraction",
         "optimum_savings",
         "train_s",
     ]

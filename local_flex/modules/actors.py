@@ -75,7 +75,7 @@ class LocalActorNet(nn.Module):
         x = forecast.reshape(-1, *forecast.shape[-2:])
         if self.conv is not None:
             x = self.conv(x)
-        features = torch.cat([x.flatten(1), local.reshape(-1, local.shape[-1])], dim=-1)
+        features = torch.cat([x.flatten(1), local.reshape(x.shape[0], local.shape[-1])], dim=-1)
         return self.mlp(features).reshape(*batch, *self.action_shape)
 
 

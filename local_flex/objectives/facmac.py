@@ -56,7 +56,7 @@ class FACMACLoss(DDPGLoss):
         value_network: the factored critic writing ``"state_action_value"`` (Q_tot, ``[*B, 1]``).
         hysteresis_beta: weight of negative TD errors (``None`` or 1: plain TD).
         action_l2: weight of the action regulariser.
-        supervised_coef: weight C of the supervised term (0 disables it).
+        supervised_coef: weight C of the supervised term on samples that carry a demonstration (0 disables it).
         q_filter: apply the supervised term only where the critic prefers the demonstration.
         loss_function: ``"l2"``, ``"l1"`` or ``"smooth_l1"`` for the TD error.
         reduction: ``"mean"`` (default), ``"sum"`` or ``"none"`` (per sample) for ``loss_value``.
@@ -96,7 +96,7 @@ class FACMACLoss(DDPGLoss):
         *,
         hysteresis_beta: float | None = 0.1,
         action_l2: float = 1e-3,
-        supervised_coef: float = 0.0,
+        supervised_coef: float = 1.0,
         q_filter: bool = False,
         loss_function: str = "l2",
         reduction: str | None = None,

@@ -102,7 +102,10 @@ class DayProblem:
             optimality is solved again with Clarabel's own defaults (docs/optimisation.md, "Solver and settings").
         warm_start: let cvxpy keep the solver object between days and update its data in place (Clarabel:
             reuses the allocation and the KKT symbolic factorisation; needs Clarabel's presolve off, which is
-            then set). Default: on for Clarabel, off otherwise.
+            then set). Off by default: a day's solution then depends on its data alone, not on the days solved
+            before it in the process (with it on, the last digits do: ~1e-12 GBP), so results are the same
+            whether demonstrations came from the cache or were just solved, and in any worker. On, it is about
+            30 % faster at 10 homes and slower at 100 (presolve off).
 
     Examples:
         >>> from local_flex.optim.data import problem_structure
@@ -123,7 +126,7 @@ class DayProblem:
         self.structure = s = structure
         self.solver = solver.upper()
         clarabel = self.solver == "CLARABEL"
-        self.warm_start = clarabel if warm_start is None else bool(warm_start)
+        self.warm_start = False if warm_start is None else bool(warm_start)
         if solver_opts is None and clarabel:
             self.solver_opts = dict(FAST_CLARABEL_OPTS)
             self.fallback_opts: dict | None = {}

@@ -238,7 +238,8 @@ def solve_days(
         solver: cvxpy solver name (default Clarabel).
         solver_opts: solver options (``None``: fast Clarabel options with a fallback to its defaults, see
             :class:`~local_flex.optim.problem.DayProblem`).
-        warm_start: reuse the solver's allocation between days (default: on for Clarabel).
+        warm_start: reuse the solver's allocation between days (default off: each day's solution depends on its
+            data alone; see :class:`~local_flex.optim.problem.DayProblem`).
         n_workers: processes solving days in parallel: 1 solves in this process (the compiled problem is kept
             for later calls), ``k > 1`` starts ``k`` worker processes that each compile the problem once (worth it
             from a few dozen days on; capped at the number of days), 0 one per CPU.

@@ -248,7 +248,8 @@ def _per_home_values(name: str, key: str, value: Any, n_homes: int, boolean: boo
     if isinstance(value, Sequence):
         if len(value) != n_homes:
             raise ParameterError(
-                f"{name} has {len(value)} values but n_homes = {n_homes}: give one value or one per home"
+                f"{name} = {list(value)!r} has {len(value)} values but n_homes = {n_homes}: give one value or one per "
+                "home"
             )
         values = list(value)
         names = [f"{name}[{i}]" for i in range(n_homes)]
@@ -494,7 +495,10 @@ class SystemParams:
                 raise ParameterError(f"unknown field {name}.{bad[0]}; valid: {sorted(names)}")
             sub = {k: _plain(v) for k, v in sub.items()}
             if "high_periods_h" in sub:
-                sub["high_periods_h"] = tuple(tuple(p) for p in sub["high_periods_h"])
+                periods = sub["high_periods_h"]
+                if not isinstance(periods, (list, tuple)) or not all(isinstance(p, (list, tuple)) for p in periods):
+                    raise ParameterError(f"comfort.high_periods_h = {periods!r}: must be a list of [start, end] hours")
+                sub["high_periods_h"] = tuple(tuple(p) for p in periods)
             kwargs[name] = group_cls(**sub)
         return cls(**kwargs)
 

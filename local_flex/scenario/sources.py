@@ -93,6 +93,20 @@ class DataConfig:
             raise ParameterError(f"data.selection = {self.selection!r}: must be one of {SELECTIONS}")
         if self.kind == "csv" and not self.path:
             raise ParameterError("data.path is required for data=csv (the folder with the CSV files)")
+        if (
+            isinstance(self.first_day_of_year, bool)
+            or not isinstance(self.first_day_of_year, int)
+            or not 0 <= self.first_day_of_year <= 365
+        ):
+            raise ParameterError(
+                f"data.first_day_of_year = {self.first_day_of_year!r}: must be a whole number in [0, 365]"
+            )
+        for name in ("system_file", "homes_file"):
+            value = getattr(self, name)
+            if not isinstance(value, str) or not value:
+                raise ParameterError(f"data.{name} = {value!r}: must be a file name")
+        if self.attributes_file is not None and (not isinstance(self.attributes_file, str) or not self.attributes_file):
+            raise ParameterError(f"data.attributes_file = {self.attributes_file!r}: must be a file name (or null)")
         if self.timestamps not in TIMESTAMP_CONVENTIONS:
             raise ParameterError(f"data.timestamps = {self.timestamps!r}: must be one of {TIMESTAMP_CONVENTIONS}")
         if self.ev not in EV_SOURCES:

@@ -8,6 +8,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import step_mdp
 
+from local_flex.checks import number
 from local_flex.envs.flex_env import FlexEnv, state_and_windows
 from local_flex.tabular import aggregate
 from local_flex.tabular.marginal import marginal_rewards
@@ -54,6 +55,8 @@ class QLearningConfig:
             raise ValueError(f"hysteresis_beta = {self.hysteresis_beta!r}: must lie in (0, 1] or be null")
         if not 0 <= self.gamma <= 1:
             raise ValueError(f"gamma = {self.gamma!r}: must lie in [0, 1]")
+        for name in ("epsilon", "epsilon_end", "default_mu"):
+            number("qlearning", name, getattr(self, name), 0.0, 1.0)
 
 
 class OptimumLevels:

@@ -118,7 +118,7 @@ class AlgoConfig:
 
     def __post_init__(self):
         LOSSES.check(self.loss)
-        number("algo", "hysteresis_beta", self.hysteresis_beta, 0.0, 1.0, optional=True)
+        number("algo", "hysteresis_beta", self.hysteresis_beta, 0.0, 1.0, strict=True, optional=True)
         number("algo", "action_l2", self.action_l2, 0.0)
         number("algo", "supervised_coef", self.supervised_coef, 0.0)
         flag("algo", "q_filter", self.q_filter)

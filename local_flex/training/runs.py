@@ -76,6 +76,7 @@ class RunFolder:
     path: Path
     resumed: bool = False
     _handler: logging.Handler | None = None
+    _root_level: int = logging.WARNING
 
     def open(self, config_yaml: str | None) -> RunFolder:
         """Create (or reopen) the folder, mark it running, log into it; ``config_yaml``: the resolved config of a
@@ -87,15 +88,22 @@ class RunFolder:
         if config_yaml is not None:
             atomic_write_bytes(self.path / CONFIG_FILE, config_yaml.encode())
         self._handler = logging.FileHandler(self.path / LOG_FILE)
+        self._handler.setLevel(logging.INFO)
         self._handler.setFormatter(logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"))
-        logging.getLogger().addHandler(self._handler)
+        root = logging.getLogger()
+        self._root_level = root.level
+        if root.getEffectiveLevel() > logging.INFO:  # the run's log has its news, however logging is set up
+            root.setLevel(logging.INFO)
+        root.addHandler(self._handler)
         return self
 
     def close(self, error: BaseException | None, finished: bool = True) -> None:
         """Stop logging into the folder; mark it failed (with the error), finished, or (``finished=False``: stopped
         early on purpose) leave it marked running, as a killed run is."""
         if self._handler is not None:
-            logging.getLogger().removeHandler(self._handler)
+            root = logging.getLogger()
+            root.removeHandler(self._handler)
+            root.setLevel(self._root_level)
             self._handler.close()
             self._handler = None
         clean_temporary_files(self.path)
@@ -255,9 +263,12 @@ def _parsed(overrides: Sequence[str]) -> list[tuple[str, Any, str]]:
     return out
 
 
-def _resume(settings: Settings, overrides: Sequence[str]) -> tuple[Settings, Resume]:
-    """The settings of the run ``settings.resume`` names, with the safe overrides, and where it continues."""
-    path = Path(settings.resume)
+def _resume(job: str, target, overrides: Sequence[str]) -> tuple[Settings, Resume]:
+    """The settings of the run ``target`` names (a run folder or a checkpoint file), with the safe overrides, and
+    where it continues. The rest of the command line is not used: the run keeps its own config."""
+    if not isinstance(target, str):
+        raise ConfigError(f"resume = {target!r}: must be a run folder or a checkpoint file")
+    path = Path(target)
     if path.is_file():
         folder, checkpoint = path.parent.parent, path
         state = load_checkpoint(path)
@@ -284,7 +295,7 @@ def _resume(settings: Settings, overrides: Sequence[str]) -> tuple[Settings, Res
         if key != "resume":
             OmegaConf.update(cfg, key, value, force_add=False)
             applied.append(text)
-    return check(cfg, settings.job), Resume(folder, checkpoint, state, applied)
+    return check(cfg, job), Resume(folder, checkpoint, state, applied)
 
 
 def run_job(
@@ -299,10 +310,11 @@ def run_job(
     """Validate ``cfg``, resume where asked, and run ``task``; bad input raises :class:`JobError` (one line)."""
     context = None
     try:
-        settings = check(cfg, job)
-        resume = None
-        if job == "facmac" and settings.resume:
-            settings, resume = _resume(settings, overrides)
+        target = cfg.get("resume") if job == "facmac" else None
+        if target is not None:
+            settings, resume = _resume(job, target, overrides)
+        else:
+            settings, resume = check(cfg, job), None
         context = JobContext(job, settings, resume, Path(run_dir) if run_dir else None, sweep)
         try:
             results = task(settings, context)

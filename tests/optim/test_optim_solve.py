@@ -8,7 +8,7 @@ from local_flex.evaluation.evaluate import evaluate_policy, optimum_summary
 from local_flex.evaluation.metrics import CostSummary
 from local_flex.evaluation.policies import BaselinePolicy
 from local_flex.optim import InfeasibleDayError, SolverFailure, solve_days
-from local_flex.scenario import ScenarioError, schema
+from local_flex.scenario import ScenarioError, SystemParams, generate_scenario, schema
 
 F64 = torch.float64
 
@@ -91,3 +91,20 @@ def test_optimum_summary_lives_in_evaluation():
 
     with pytest.raises(AttributeError, match="local_flex.evaluation"):
         local_flex.optim.optimum_summary  # noqa: B018
+
+
+def test_a_days_solution_depends_on_its_data_alone_not_on_what_was_solved_before():
+    """The same optimum whether a day is solved alone, after other days, or after the process solved other
+    parameters (the demonstrations' cache hit or miss gave results differing in the last digits before)."""
+    from local_flex.optim.solve import _PROBLEMS
+
+    params = SystemParams(n_homes=4)
+    days = generate_scenario(params, 4, seed=8)
+    _PROBLEMS.clear()
+    alone = solve_days(days[3:4], params)
+    after_others = solve_days(days, params)
+    for key in ("total_gbp", "grid_gbp", "storage_gbp"):
+        assert torch.equal(alone[key][0], after_others[key][3]), key
+    homes_alone, homes_after = alone.get(("trajectory", "homes")), after_others.get(("trajectory", "homes"))[3:4]
+    for key in homes_alone.keys(True, True):
+        assert torch.equal(homes_alone[key], homes_after[key]), key

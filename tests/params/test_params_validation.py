@@ -69,7 +69,7 @@ def test_heterogeneous_homes_from_lists():
         (dict(comfort=ComfortParams(high_periods_h=((10.0, 7.0),))), r"comfort.high_periods_h\[0\]"),
         (
             dict(n_homes=2, pv=PVParams(p_peak_kwp=[1.0, 2.0, 3.0])),
-            r"pv.p_peak_kwp has 3 values but n_homes = 2",
+            r"pv.p_peak_kwp = \[1.0, 2.0, 3.0\] has 3 values but n_homes = 2",
         ),
         (dict(n_homes=0), r"n_homes = 0"),
         (dict(grid=GridParams(c_storage_gbp_per_kwh=-0.1)), r"grid.c_storage_gbp_per_kwh = -0.1"),

@@ -143,3 +143,17 @@ def test_training_without_demonstrations_never_calls_the_solver(tmp_path, monkey
     rows = (tmp_path / "run" / "metrics.csv").read_text().splitlines()
     names = {row.split(",")[1] for row in rows[1:]}
     assert {"val/savings_gbp_per_home_month", "val/fraction_of_optimum", "time/train_s", "train/updates"} <= names
+
+
+def test_the_same_results_whether_the_demonstration_cache_is_hit_or_missed(tmp_path):
+    from local_flex.optim.solve import _PROBLEMS
+
+    _PROBLEMS.clear()
+    overrides = ["preset=quick", f"cache_dir={tmp_path / 'cache'}"]
+    missed = run_trainer("facmac", overrides, tmp_path / "missed")
+    assert list((tmp_path / "cache").iterdir())
+    hit = run_trainer("facmac", overrides, tmp_path / "hit")
+    assert hit["report"] == missed["report"]
+    a = torch.load(tmp_path / "missed" / "actor.pt", weights_only=True)["state_dict"]
+    b = torch.load(tmp_path / "hit" / "actor.pt", weights_only=True)["state_dict"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
