@@ -6,7 +6,9 @@ pickle (``torch.load(weights_only=True)``).
 
 Example:
     >>> controller = HomeController.load("outputs/facmac/<run>/actor.pt")   # doctest: +SKIP
-    >>> plan = controller.act(forecast, local)   # forecast [C, H], local [k] -> plan [T, 3] (day-ahead)
+    >>> plan = controller.act(forecast, local)   # doctest: +SKIP
+
+``forecast`` is ``[C, H]``, ``local`` ``[k]``; the plan is ``[T, A]`` in day-ahead mode, ``[A]`` hourly.
 """
 
 from __future__ import annotations

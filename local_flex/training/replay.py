@@ -128,8 +128,10 @@ class DemoMixReplay:
         self.updates += 1
 
     def state_dict(self) -> dict:
-        """Plain tensors and numbers only (loadable with ``torch.load(weights_only=True)``); of the exploration
-        buffer only the filled part is kept (its storage is allocated for the whole capacity)."""
+        """Plain tensors and numbers only (loadable with ``torch.load(weights_only=True)``). Of the exploration
+        buffer only the filled part is kept (its storage is allocated for the whole capacity), and a column whose
+        rows repeat (day-ahead observations: a training day is drawn many times) is kept as its distinct rows and
+        an index (:func:`deduplicated`)."""
         out = {"exploration": _filled_part(self.exploration.state_dict()), "updates": self.updates}
         if self.demonstrations is not None:
             out["demo_rng"] = self.demonstrations.state_dict()["_rng"]
@@ -145,12 +147,36 @@ class DemoMixReplay:
             self.demonstrations.load_state_dict(demo_state)
 
 
+DEDUPLICATE_BELOW = 0.75
+"""A column is stored as distinct rows + index when that takes at most this share of its size."""
+
+
+def deduplicated(column: torch.Tensor) -> torch.Tensor | dict[str, torch.Tensor]:
+    """``column`` ``[N, ...]`` as ``{"rows": distinct rows, "index": [N]}`` where rows repeat enough, else itself.
+
+    Exact: ``rows[index]`` is bitwise ``column`` (rows are compared by their bytes, so -0.0 and NaNs survive).
+    """
+    n = column.shape[0]
+    if n < 2 or column[0].numel() == 0:
+        return column
+    as_bytes = column.reshape(n, -1).contiguous().view(torch.uint8)
+    rows, index = torch.unique(as_bytes, dim=0, return_inverse=True)
+    if rows.shape[0] * column[0].numel() * column.element_size() + n * 8 > DEDUPLICATE_BELOW * column.nbytes:
+        return column
+    return {"rows": rows.view(column.dtype).reshape(-1, *column.shape[1:]), "index": index}
+
+
+def restored(column: torch.Tensor | dict[str, torch.Tensor]) -> torch.Tensor:
+    """Inverse of :func:`deduplicated`."""
+    return column["rows"][column["index"]] if isinstance(column, dict) else column
+
+
 def _filled_part(state: dict) -> dict:
-    """A replay buffer's state with its storage cut to the filled entries."""
+    """A replay buffer's state with its storage cut to the filled entries, repeated rows stored once."""
     storage = dict(state["_storage"])
     n = int(storage.get("_len", 0))
     if isinstance(storage.get("_storage"), dict):
-        storage["_storage"] = _with_values(storage["_storage"], lambda v: v[:n].clone())
+        storage["_storage"] = _with_values(storage["_storage"], lambda v: deduplicated(v[:n].clone()))
     return {**state, "_storage": storage}
 
 
@@ -160,6 +186,7 @@ def _whole_storage(state: dict, capacity: int, device) -> dict:
     if isinstance(storage.get("_storage"), dict):
 
         def padded(value):
+            value = restored(value)
             whole = torch.zeros((capacity, *value.shape[1:]), dtype=value.dtype, device=device)
             whole[: value.shape[0]] = value
             return whole
@@ -172,6 +199,6 @@ def _with_values(state: dict, change) -> dict:
     """A copy of a TensorDict state dict with ``change`` applied to each tensor (its metadata kept)."""
     out = copy.copy(state)
     for key, value in state.items():
-        if isinstance(value, torch.Tensor):
+        if isinstance(value, torch.Tensor) or (isinstance(value, dict) and "rows" in value):
             out[key] = change(value)
     return out

@@ -103,3 +103,17 @@ def test_home_controller_equals_the_batched_policy(tmp_path, mode):
             torch.testing.assert_close(action, td["agents", "action"][day, home])
     with pytest.raises(ValueError, match="do not match"):
         controller.act(torch.zeros(2, 5), torch.zeros(obs.n_local))
+
+
+def test_repeated_rows_are_saved_once_and_restored_bitwise():
+    from local_flex.training.replay import deduplicated, restored
+
+    distinct = torch.randn(40, 6, 24, generator=torch.Generator().manual_seed(0))
+    column = distinct[torch.randint(0, 40, (600,), generator=torch.Generator().manual_seed(1))].clone()
+    column[3, 0, 0], column[7, 1, 2] = -0.0, float("nan")  # bytes, not values, are compared
+    saved = deduplicated(column)
+    assert isinstance(saved, dict) and saved["rows"].shape[0] <= 42
+    back = restored(saved)
+    assert torch.equal(back.view(torch.int32), column.view(torch.int32))
+    unique = torch.randn(100, 5)
+    assert deduplicated(unique) is unique  # nothing repeats: kept as it is

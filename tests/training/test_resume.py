@@ -129,3 +129,19 @@ def test_keep_last_zero_removes_the_checkpoints_after_a_finished_run(tmp_path):
     results = train(tmp_path, "run", "train.keep_last=0")
     assert not list((tmp_path / "run" / "checkpoints").glob("*.pt"))
     assert [i for i, _ in results["checkpoint_bytes"]] == [2, 4, 6]
+
+
+def test_torchrl_csv_logger_mirrors_metrics_csv_and_resumes_without_repeated_steps(tmp_path):
+    train(tmp_path, "run", "train.stop_after_iterations=3", "train.checkpoint_every=2")
+    resume(tmp_path / "run")  # continues from iteration 2: the rows of iteration 3 are dropped and logged again
+    scalars = tmp_path / "run" / "logs" / "facmac+demos" / "scalars"
+    steps = [int(line.split(",")[0]) for line in (scalars / "train" / "reward.csv").read_text().splitlines()]
+    assert steps == [1, 2, 3, 4, 5, 6]
+    rows = [r.split(",") for r in (tmp_path / "run" / "metrics.csv").read_text().splitlines()[1:]]
+    assert [int(step) for step, name, _ in rows if name == "train/reward"] == [1, 2, 3, 4, 5, 6]
+
+
+def test_tensorboard_logger(tmp_path):
+    pytest.importorskip("tensorboard")
+    train(tmp_path, "run", "train.iterations=2", "logger.kind=tensorboard")
+    assert list((tmp_path / "run" / "logs").rglob("events.out.tfevents.*"))
