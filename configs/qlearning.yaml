@@ -7,6 +7,9 @@ defaults:
   - _self_
   - override hydra/job_logging: console
 
+data:
+  val_days: 16                # validation days: the learning curve and hyperparameter choices, never trained on
+
 hydra:
   run:
     dir: .

@@ -326,7 +326,7 @@ def test_bad_values_stop_before_any_folder_or_solver(tmp_path, overrides, monkey
     assert list(tmp_path.iterdir()) == []
 
 
-JOB_CHANGES = {"facmac": {"observation.forecast", "data.val_days"}, "qlearning": set(), "evaluate": set()}
+JOB_CHANGES = {"facmac": {"observation.forecast", "data.val_days"}, "qlearning": {"data.val_days"}, "evaluate": set()}
 """The keys each job's YAML sets (every other value is the library's default)."""
 
 

@@ -100,6 +100,7 @@ def task(s: Settings, context: runs.JobContext) -> dict:
         "report": report.to_dict(),
         "days": {"count": int(days.batch_size[0]), "dates": dates_of(days)},
         "home_ids": dataset.home_ids,
+        "dropped_days": dataset.dropped_days,
         "n_homes": params.n_homes,
         "wall_clock_s": time.perf_counter() - start,
         "example_day_png": str(figure),

@@ -271,6 +271,7 @@ def task(s: Settings, context: runs.JobContext) -> dict:
         "updates": updates,
         "history": history,
         "checkpoint_bytes": checkpoint_bytes,
+        "dropped_days": dataset.dropped_days,
         "validation": None
         if validation is None
         else {

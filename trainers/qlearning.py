@@ -22,7 +22,6 @@ from local_flex.io import atomic_torch_save
 from local_flex.system import compile_system
 from local_flex.tabular import QTables, TabularPolicy
 from local_flex.tabular.learn import OptimumLevels, run_day
-from local_flex.tabular.policy import N_COST_BINS, STATE_FEATURE
 from local_flex.training import runs
 from local_flex.training.logger import MetricLogger
 from local_flex.training.setup import (
@@ -36,7 +35,11 @@ from local_flex.training.setup import (
 
 log = logging.getLogger(__name__)
 JOB = "qlearning"
-OBSERVATION = ObservationConfig(forecast=("grid_cost",), local=(STATE_FEATURE,))
+
+
+def observation(config) -> ObservationConfig:
+    """What a home's table reads: the coming day's grid cost and the local features of its state."""
+    return ObservationConfig(forecast=("grid_cost",), local=config.state_features)
 
 
 def task(s: Settings, context: runs.JobContext) -> dict:
@@ -44,7 +47,7 @@ def task(s: Settings, context: runs.JobContext) -> dict:
     torch.manual_seed(s.seed)
     config = s.qlearning
     dataset = job_dataset(s)
-    params, train_days, eval_days = dataset.params, dataset.train, dataset.evaluation
+    params, train_days, val_days, eval_days = dataset.params, dataset.train, dataset.validation, dataset.evaluation
     if train_days is None:
         raise runs.ConfigError("data.eval_days = 'all' leaves no training days: evaluate with trainers.evaluate")
     context.locate(params.n_homes, config.method)
@@ -64,22 +67,25 @@ def task(s: Settings, context: runs.JobContext) -> dict:
         mode="hourly",
         batch_size=min(s.days_per_iteration, train_days.batch_size[0]),
         day_sampling="random",
-        observation=OBSERVATION,
+        observation=observation(config),
         log_info=config.method == "omq",
         seed=s.seed,
         device=s.device,
     )
-    tables = QTables(params.n_homes, N_COST_BINS, config.n_levels, device=s.device)
-    policy = TabularPolicy(
-        tables,
-        params,
-        env.observations.local_names.index(STATE_FEATURE),
-        generator=torch.Generator().manual_seed(s.seed + 1),
-    ).to(s.device)
-
-    evaluation = EvaluationContext.build(
-        eval_days, params, "hourly", OBSERVATION, with_optimum=True, currency=dataset.currency, device=s.device
+    tables = QTables(params.n_homes, config.n_states, config.n_levels, config.default_level, device=s.device)
+    policy = TabularPolicy(tables, params, config.bins, generator=torch.Generator().manual_seed(s.seed + 1)).to(
+        s.device
     )
+
+    # The learning curve (and any choice of hyperparameters) on validation days; evaluation days only at the end.
+    contexts = {
+        name: EvaluationContext.build(
+            days, params, "hourly", observation(config), with_optimum=True, currency=dataset.currency, device=s.device
+        )
+        for name, days in (("evaluation", eval_days), ("validation", val_days))
+        if days is not None
+    }
+    curve = contexts.get("validation", contexts["evaluation"])
     logger = MetricLogger(run.path, s.logger, experiment=config.method)
     history = []
     bar = tqdm(range(s.iterations), desc=config.method, dynamic_ncols=True)
@@ -90,23 +96,28 @@ def task(s: Settings, context: runs.JobContext) -> dict:
         done = iteration + 1
         logged = {f"train/{k}": v for k, v in metrics.items()}
         if done % s.eval_every == 0 or done == s.iterations:
-            report, eval_metrics, entry = evaluation.track(policy, done, name=config.method)
+            _, curve_metrics, entry = curve.track(policy, done, name=config.method)
             history.append(entry)
-            logged.update(eval_metrics)
+            prefix = "val/" if curve is contexts.get("validation") else "eval/"
+            logged.update({prefix + k.split("/", 1)[1]: v for k, v in curve_metrics.items()})
             bar.set_postfix(progress_postfix(entry))
         logger.log(done, logged)
+    wall_clock = time.perf_counter() - start - sum(c.seconds for c in contexts.values())
+    report = contexts["evaluation"].evaluate(policy, name=config.method)
+    logger.log(s.iterations, {"eval/fraction_of_optimum": report.fraction_of_optimum() or 0.0})
     logger.close()
-    wall_clock = time.perf_counter() - start - evaluation.seconds
     print(report.table())
     meta = {"config": dataclasses.asdict(config), "n_homes": params.n_homes}
-    atomic_torch_save(run.path / "qtables.pt", {"q": tables.q.cpu(), **meta})
+    atomic_torch_save(run.path / "qtables.pt", {"q": tables.q.cpu(), "visits": tables.visits.cpu(), **meta})
     return {
         "report": report.to_dict(),
         "train_wall_clock_s": wall_clock,
         "method": config.method,
-        "information": information_label(OBSERVATION, s.forecast),
+        "information": information_label(observation(config), s.forecast),
         "forecast": dataclasses.asdict(s.forecast),
         "history": history,
+        "dropped_days": dataset.dropped_days,
+        "validation": None if val_days is None else {"days": int(val_days.batch_size[0])},
     }
 
 

@@ -36,7 +36,7 @@ from local_flex.physics import ev
 from local_flex.scenario import schema
 from local_flex.scenario.params import SystemParams
 from local_flex.scenario.validation import ScenarioError, validate_scenario
-from local_flex.system import DayTables, SystemModel, build_day_tables, compile_system, params_fingerprint
+from local_flex.system import DayTables, SystemModel, compile_system, params_fingerprint
 
 logger = logging.getLogger(__name__)
 
@@ -132,8 +132,7 @@ def check_days(scenario: TensorDictBase, params: SystemParams) -> DayTables:
         InfeasibleDayError: an EV day that no charging schedule serves.
         ScenarioError: any other problem with the scenario.
     """
-    _validate(scenario, params)
-    return build_day_tables(scenario, compile_system(params), dtype=torch.float64, device="cpu")
+    return compile_system(params).day_tables(scenario, dtype=torch.float64, device="cpu", validate=_validate)
 
 
 # ---------------------------------------------------------------------- problem cache and solving

@@ -36,6 +36,7 @@ nothing is returned or cached.
 from __future__ import annotations
 
 import datetime as _dt
+import logging
 import os
 import re
 from collections.abc import Callable, Sequence
@@ -46,10 +47,17 @@ import pandas as pd
 import torch
 from tensordict import TensorDict, TensorDictBase
 
+from local_flex.physics import ev as ev_physics
 from local_flex.scenario import schema
 from local_flex.scenario.generator import generate_scenario
 from local_flex.scenario.params import SystemParams
-from local_flex.scenario.validation import MAX_REPORTED_FAILURES, ScenarioError, validate_scenario
+from local_flex.scenario.validation import (
+    EV_FIXES,
+    MAX_REPORTED_FAILURES,
+    ScenarioError,
+    ev_infeasibility,
+    validate_scenario,
+)
 
 TIMESTAMP = "timestamp"
 HOME = "home"
@@ -72,7 +80,10 @@ ATTRIBUTE_COLUMNS = {
 CARBON_KG_LIMIT_G_PER_KWH = 5.0
 """A carbon column whose largest value is positive and below this can only be in kg/kWh (grids run at 20-900 g)."""
 TIMESTAMP_CONVENTIONS = ("start", "end")
+log = logging.getLogger(__name__)
 EV_SOURCES = ("auto", "data", "generator", "none")
+INFEASIBLE_DAYS = ("drop", "error")
+"""What becomes of an EV day that no charging schedule serves: left out with a warning, or an error."""
 SOURCE_STEPS_MIN = (30, 60)
 """Source resolutions the loader accepts [min]."""
 
@@ -293,6 +304,7 @@ class CsvData:
         *,
         ev: str = "auto",
         seed: int = 0,
+        infeasible_days: str = "error",
         dtype: torch.dtype = torch.float32,
         device: torch.device | str = "cpu",
     ) -> TensorDict:
@@ -305,6 +317,9 @@ class CsvData:
                 ``ev.e_capacity_kwh`` is 0), or ``"auto"`` (``"data"`` when the file has the columns, else
                 ``"generator"``).
             seed: seed of the generated EVs.
+            infeasible_days: ``"error"`` (an EV day that no charging schedule serves is an error naming its date,
+                home, reason and fix) or ``"drop"`` (such days are left out, each logged as a warning naming its
+                date, home, reason and fix).
             dtype: floating dtype of the series.
             device: device of the returned TensorDict.
 
@@ -357,8 +372,33 @@ class CsvData:
             },
             batch_size=[n_days],
         )
-        validate_scenario(scenario, params, day_labels=self.day_labels, home_labels=self.home_ids)
+        if infeasible_days not in INFEASIBLE_DAYS:
+            raise ScenarioError(f"infeasible_days = {infeasible_days!r}: must be one of {INFEASIBLE_DAYS}")
+        labels = self.day_labels
+        if infeasible_days == "drop":
+            scenario, labels = self._without_infeasible_ev_days(scenario, params)
+        validate_scenario(scenario, params, day_labels=labels, home_labels=self.home_ids)
         return _cast(scenario, dtype).to(device)
+
+    def _without_infeasible_ev_days(self, scenario: TensorDict, params: SystemParams) -> tuple[TensorDict, list]:
+        """The scenario without the days where some home's EV cannot be served; each is logged with its fix."""
+        reason, _ = ev_infeasibility(scenario, params)
+        bad = (reason != ev_physics.FEASIBLE).any(-1)
+        for d in bad.nonzero().flatten().tolist():
+            i = int((reason[d] != ev_physics.FEASIBLE).nonzero()[0])
+            code = int(reason[d, i])
+            log.warning(
+                "%s left out: home %s, %s: %s (fix: %s)",
+                self.day_labels[d],
+                self.home_ids[i],
+                schema.EV_DRIVING,
+                ev_physics.REASONS[code],
+                EV_FIXES[code],
+            )
+        if bool(bad.all()):
+            raise ScenarioError(f"{self.names[1]}: every day has an infeasible EV day; nothing is left (see the log)")
+        keep = (~bad).nonzero().flatten()
+        return scenario[keep], [self.day_labels[d] for d in keep.tolist()]
 
 
 def calendar(dates: Sequence[_dt.date]) -> dict[str, torch.Tensor]:

@@ -20,7 +20,8 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from local_flex.registry import Registry
-from local_flex.scenario.csv_loader import EV_SOURCES, TIMESTAMP_CONVENTIONS, read_csv_data
+from local_flex.scenario import schema
+from local_flex.scenario.csv_loader import EV_SOURCES, INFEASIBLE_DAYS, TIMESTAMP_CONVENTIONS, read_csv_data
 from local_flex.scenario.forecasts import ForecastConfig, apply_forecast
 from local_flex.scenario.gb2021 import default_gb2021_dir, load_gb2021
 from local_flex.scenario.generator import DAYS_PER_YEAR, generate_scenario
@@ -58,6 +59,8 @@ class DataConfig:
         currency: the currency of the data's money values (csv; ``None``: what the price column names, else
             GBP).
         ev: where the EVs come from (csv): ``auto``, ``data``, ``generator`` or ``none``.
+        infeasible_days: an EV day of the data that no charging schedule serves (csv): ``drop`` (left out, with a
+            warning naming its date, home, reason and fix; the run goes on with the other days) or ``error``.
     """
 
     kind: str = "generator"
@@ -73,6 +76,7 @@ class DataConfig:
     timestamps: str = "start"
     currency: str | None = None
     ev: str = "auto"
+    infeasible_days: str = "drop"
 
     def __post_init__(self) -> None:
         if self.kind not in DATA_SOURCES:
@@ -111,6 +115,8 @@ class DataConfig:
             raise ParameterError(f"data.timestamps = {self.timestamps!r}: must be one of {TIMESTAMP_CONVENTIONS}")
         if self.ev not in EV_SOURCES:
             raise ParameterError(f"data.ev = {self.ev!r}: must be one of {EV_SOURCES}")
+        if self.infeasible_days not in INFEASIBLE_DAYS:
+            raise ParameterError(f"data.infeasible_days = {self.infeasible_days!r}: must be one of {INFEASIBLE_DAYS}")
         if self.currency is not None and (not isinstance(self.currency, str) or len(self.currency) != 3):
             raise ParameterError(f"data.currency = {self.currency!r}: must be a three-letter code such as EUR")
 
@@ -135,6 +141,8 @@ class Dataset:
         currency: the currency of every money value (ISO 4217).
         home_ids: the homes' ids in the data (``None`` for generated homes).
         overrides: the per-home parameter values taken from the data, ``"group.field" -> [n]``.
+        dropped_days: the dates left out because some home's EV could not be served on them (``data.infeasible_days
+            = drop``; each is logged with its reason and fix).
     """
 
     params: SystemParams
@@ -144,6 +152,7 @@ class Dataset:
     currency: str = "GBP"
     home_ids: list[str] | None = None
     overrides: dict[str, list] = dataclasses.field(default_factory=dict)
+    dropped_days: list[str] = dataclasses.field(default_factory=list)
 
 
 def system_parameters(system: Mapping[str, Any], n_homes: int, overrides: Mapping[str, list] | None = None):
@@ -209,9 +218,11 @@ def _csv_source(data: DataConfig, system, n_homes, seed: int, forecast: Forecast
     if data.ev == "none":
         overrides["ev.e_capacity_kwh"] = [0.0] * csv.n_homes
     params = system_parameters(system, csv.n_homes, overrides)
-    days = csv.scenario(params, ev=data.ev, seed=seed, dtype=torch.float64)
+    days = csv.scenario(params, ev=data.ev, seed=seed, infeasible_days=data.infeasible_days, dtype=torch.float64)
+    kept = set(days.get(schema.DATE).tolist())
+    dropped = [d.isoformat() for d in csv.dates if schema.date_code(d) not in kept]
     splits = _split(data, apply_forecast(days, params, forecast, seed), seed)
-    return Dataset(params, *splits, csv.currency, csv.home_ids, overrides)
+    return Dataset(params, *splits, csv.currency, csv.home_ids, overrides, dropped)
 
 
 @DATA_SOURCES.register("gb2021")

@@ -184,7 +184,20 @@ def _check_values(scenario: TensorDictBase, labels: _Labels, where: str = "") ->
     home_failures(schema.EV_DRIVING, homes.get(schema.EV_PLUGGED) & (driving > 0), "driving energy while plugged in")
 
 
-def _check_ev(scenario: TensorDictBase, params: SystemParams, labels: _Labels, where: str = "") -> None:
+EV_FIXES = {
+    ev.DRIVING_WHILE_PLUGGED: "set ev_plugged to 0 where the car is driven",
+    ev.TRIP_STEP_ABOVE_DISCHARGE_LIMIT: "raise system.ev.p_discharge_max_kw for this home, or spread the trip over "
+    "more steps",
+    ev.TRIPS_EXCEED_BATTERY: "raise system.ev.e_capacity_kwh or system.ev.p_charge_max_kw for this home, lower its "
+    "ev_driving_kwh, or take generated EVs (data.ev=generator)",
+    ev.NO_EV_BUT_DRIVING: "give the home a battery (system.ev.e_capacity_kwh > 0) or no driving",
+}
+"""What a user can change to make an infeasible EV day feasible, by reason."""
+
+
+def ev_infeasibility(scenario: TensorDictBase, params: SystemParams) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """The first reason each (day, home) of ``scenario`` is infeasible for its EV, ``[days, n]`` (0: feasible,
+    :data:`local_flex.physics.ev.REASONS`), and the day quantities the messages quote."""
     homes = scenario.get(schema.HOMES)
     n_days = int(scenario.batch_size[0])
     device = homes.get(schema.EV_PLUGGED).device
@@ -211,6 +224,14 @@ def _check_ev(scenario: TensorDictBase, params: SystemParams, labels: _Labels, w
         e_discharge_max,
     )
     reason = ev.infeasibility_reason(bounds, plugged, driving, capacity, e_initial, e_discharge_max)
+    quantities = {"plugged": plugged, "driving": driving, "capacity": capacity, "e_initial": e_initial}
+    return reason, {**quantities, "e_discharge_max": e_discharge_max}
+
+
+def _check_ev(scenario: TensorDictBase, params: SystemParams, labels: _Labels, where: str = "") -> None:
+    reason, q = ev_infeasibility(scenario, params)
+    plugged, driving, capacity = q["plugged"], q["driving"], q["capacity"]
+    e_initial, e_discharge_max = q["e_initial"], q["e_discharge_max"]
     bad = reason != ev.FEASIBLE
     if not bad.any():
         return
@@ -236,8 +257,12 @@ def _check_ev(scenario: TensorDictBase, params: SystemParams, labels: _Labels, w
                 f"{float(capacity[d, i]):.6g} kWh, start/target {float(e_initial[d, i]):.6g} kWh, "
                 f"{steps_plugged} of {plugged.shape[-1]} steps plugged in"
             )
-        lines.append(f"{head} ({detail})")
-    _raise_failures(f"infeasible EV day(s){' in the ' + where if where else ''}", lines, count)
+        lines.append(f"{head} ({detail}; fix: {EV_FIXES[code]})")
+    _raise_failures(
+        f"infeasible EV day(s){' in the ' + where if where else ''} (data.infeasible_days=drop leaves them out)",
+        lines,
+        count,
+    )
 
 
 def validate_scenario(

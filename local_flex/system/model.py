@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import weakref
 from collections import OrderedDict
+from collections.abc import Callable
 
 import torch
 from tensordict import TensorDict
@@ -57,6 +59,7 @@ class SystemModel:
                 constants[key] = value
         self.constants = constants
         self._cast: dict = {}
+        self._tables: dict[int, tuple[weakref.ref, tuple, dict]] = {}
 
     def constants_like(self, like: torch.Tensor) -> dict[str, torch.Tensor]:
         """The per-home constants in the dtype and on the device of ``like`` (cast once per dtype and device)."""
@@ -119,13 +122,30 @@ class SystemModel:
 
     # ------------------------------------------------------------------ tables
     def day_tables(
-        self, scenario: TensorDict, dtype: torch.dtype = torch.float32, device: torch.device | str = "cpu"
+        self,
+        scenario: TensorDict,
+        dtype: torch.dtype = torch.float32,
+        device: torch.device | str = "cpu",
+        validate: Callable[[TensorDict, SystemParams], None] | None = None,
     ) -> DayTables:
-        """The day tables of ``scenario`` (validated first) for this system."""
-        from local_flex.scenario.validation import validate_scenario
+        """The day tables of ``scenario`` for this system, built once per scenario object: the env, the baselines,
+        the evaluations and the optimum of the same days share them (validated by ``validate``, default
+        :func:`~local_flex.scenario.validation.validate_scenario`, when first built; cast per dtype and device)."""
+        key, stamp = id(scenario), _stamp(scenario)
+        entry = self._tables.get(key)
+        if entry is None or entry[0]() is not scenario or entry[1] != stamp:
+            from local_flex.scenario.validation import validate_scenario
 
-        validate_scenario(scenario, self.params)
-        return build_day_tables(scenario, self, dtype=dtype, device=device)
+            (validate or validate_scenario)(scenario, self.params)
+            base = build_day_tables(scenario, self, dtype=torch.float64, device="cpu")
+            entry = (weakref.ref(scenario), stamp, {(torch.float64, "cpu"): base})
+            self._tables[key] = entry
+            weakref.finalize(scenario, self._tables.pop, key, None)
+        casts = entry[2]
+        wanted = (dtype, str(torch.device(device)))
+        if wanted not in casts:
+            casts[wanted] = casts[(torch.float64, "cpu")].to(dtype, device)
+        return casts[wanted]
 
     # ------------------------------------------------------------------ one step
     def initial_state(self, c: Tensors, batch: int) -> Tensors:
@@ -194,6 +214,12 @@ class SystemModel:
 # ---------------------------------------------------------------------- compile once
 _MODELS: OrderedDict[str, SystemModel] = OrderedDict()
 _MAX_MODELS = 8
+
+
+def _stamp(scenario: TensorDict) -> tuple:
+    """Which tensors a scenario holds and how often each was changed in place (cached tables stay valid only while
+    this is unchanged)."""
+    return tuple((key, id(value), value._version) for key, value in scenario.items(True, True))
 
 
 def params_fingerprint(params: SystemParams) -> str:

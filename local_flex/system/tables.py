@@ -47,6 +47,26 @@ class DayTables:
     observed_system: torch.Tensor
     """``[days, T, 3]``: the system table of what the homes are told."""
 
+    def to(self, dtype: torch.dtype, device: torch.device | str) -> DayTables:
+        """The same tables in another float dtype and on another device (exactly what building them there gives:
+        the tables are computed in float64 and cast last)."""
+
+        def cast(x: torch.Tensor) -> torch.Tensor:
+            return x.to(device=device, dtype=dtype if x.is_floating_point() else x.dtype).contiguous()
+
+        scenario = self.scenario.apply(lambda x: x.to(dtype) if x.is_floating_point() else x).to(device)
+        observed_is_scenario = self.observed is self.scenario
+        return DayTables(
+            model=self.model,
+            home=cast(self.home),
+            channels=self.channels,
+            system=cast(self.system),
+            constants={k: cast(v) for k, v in self.constants.items()},
+            scenario=scenario,
+            observed=scenario if observed_is_scenario else scenario.get(schema.FORECAST),
+            observed_system=cast(self.observed_system),
+        )
+
     @property
     def n_days(self) -> int:
         return self.home.shape[0]

@@ -2,17 +2,25 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import step_mdp
 
-from local_flex.checks import number
+from local_flex.checks import choice, number, whole
 from local_flex.envs.flex_env import FlexEnv, state_and_windows
 from local_flex.tabular import aggregate
 from local_flex.tabular.marginal import marginal_rewards
-from local_flex.tabular.policy import LEVEL, TabularPolicy, action_for_mu, mu_breakpoints, state_index
+from local_flex.tabular.policy import (
+    LEVEL,
+    STATE_FEATURES,
+    TabularPolicy,
+    action_for_mu,
+    mu_breakpoints,
+    state_index,
+)
 from local_flex.tabular.qtable import QTables
 
 METHODS = ("iql", "oiq", "omq")
@@ -32,7 +40,11 @@ class QLearningConfig:
             0.7 and 0.9 tried).
         epsilon: exploration probability of IQL at the start; decays linearly to ``epsilon_end``.
         epsilon_end: final exploration probability.
-        default_mu: the default action of the marginal reward (1 = the inflexible end of the range).
+        default_mu: the default action of the marginal reward (1 = the inflexible end of the range), and the greedy
+            action of a state where nothing was learned.
+        state_bins: the local state: bins of each feature of :data:`STATE_FEATURES` used (model.md §13: the grid
+            cost level in 3 bins; optionally the time of day and the EV's state of charge, e.g.
+            ``{grid_cost_position: 3, time_of_day: 4, ev_energy: 3}``; 1 bin leaves a feature out).
     """
 
     method: str = "omq"
@@ -43,6 +55,7 @@ class QLearningConfig:
     epsilon: float = 0.3
     epsilon_end: float = 0.02
     default_mu: float = 1.0
+    state_bins: dict[str, int] = field(default_factory=lambda: {"grid_cost_position": 3})
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -57,6 +70,28 @@ class QLearningConfig:
             raise ValueError(f"gamma = {self.gamma!r}: must lie in [0, 1]")
         for name in ("epsilon", "epsilon_end", "default_mu"):
             number("qlearning", name, getattr(self, name), 0.0, 1.0)
+        if not isinstance(self.state_bins, dict):
+            raise ValueError(f"qlearning.state_bins = {self.state_bins!r}: must map features to bins")
+        for name, n_bins in self.state_bins.items():
+            choice("qlearning", "state_bins", name, STATE_FEATURES)
+            whole("qlearning", f"state_bins.{name}", n_bins, 1)
+
+    @property
+    def state_features(self) -> tuple[str, ...]:
+        """The features of the state, in :data:`STATE_FEATURES` order (those with more than one bin)."""
+        return tuple(f for f in STATE_FEATURES if self.state_bins.get(f, 1) > 1)
+
+    @property
+    def bins(self) -> tuple[int, ...]:
+        return tuple(self.state_bins[f] for f in self.state_features)
+
+    @property
+    def n_states(self) -> int:
+        return math.prod(self.bins)
+
+    @property
+    def default_level(self) -> int:
+        return round(self.default_mu * (self.n_levels - 1))
 
 
 class OptimumLevels:
@@ -104,12 +139,12 @@ def run_day(
     """
     td = env.reset()
     n = env.n_homes
-    feature = policy.feature_index
+    bins = policy.bins
     model = policy.model
     policy.epsilon = epsilon
     total_reward, total_abs_td = 0.0, 0.0
     for _ in range(env.n_steps):
-        state = state_index(td, feature)
+        state = state_index(td, bins)
         if optimum is None:
             td = policy(td)
             level = td.get(LEVEL)
@@ -128,7 +163,7 @@ def run_day(
         else:
             reward = (nxt.get("reward") / n).expand(level.shape)
         done = nxt.get("terminated").to(torch.float64).expand(level.shape)
-        next_value = tables.values(state_index(nxt, feature)).max(-1).values
+        next_value = tables.greedy_value(state_index(nxt, bins))
         target = reward.to(torch.float64) + config.gamma * (1.0 - done) * next_value
         delta = tables.update(state, level, target, config.learning_rate, config.hysteresis_beta)
         total_reward += float(nxt.get("reward").sum()) / (n * env.batch_size[0])

@@ -13,16 +13,22 @@ from local_flex.system import SystemModel, compile_system
 from local_flex.tabular import aggregate
 from local_flex.tabular.qtable import QTables
 
-STATE_FEATURE = "grid_cost_position"
-N_COST_BINS = 3
 WINDOW = ("agents", "window")
 LEVEL = ("agents", "level")
+STATE_FEATURES = ("grid_cost_position", "time_of_day", "ev_energy")
+"""Local features a tabular state may bin (model.md §13: the grid cost level, optionally more local features): the
+grid cost's position in the day's range, the time of day and the EV's state of charge, each in [0, 1]."""
 
 
-def state_index(tensordict: TensorDictBase, feature_index: int, n_bins: int = N_COST_BINS) -> torch.Tensor:
-    """Grid cost level of the current step (its position in the day's range, ``n_bins`` bins), ``[B, n]``."""
-    position = tensordict.get(("agents", "observation", "local"))[..., feature_index]
-    return (position * n_bins).long().clamp(0, n_bins - 1)
+def state_index(tensordict: TensorDictBase, bins: tuple[int, ...]) -> torch.Tensor:
+    """The tabular state ``[B, n]`` of the step: each local feature (in the order of the observation's local
+    scalars, all in [0, 1]) cut into its number of equal bins, combined in mixed radix (the first feature varies
+    slowest)."""
+    local = tensordict.get(("agents", "observation", "local"))
+    state = torch.zeros(local.shape[:-1], dtype=torch.long, device=local.device)
+    for k, n_bins in enumerate(bins):
+        state = state * n_bins + (local[..., k] * n_bins).long().clamp(0, n_bins - 1)
+    return state
 
 
 def mu_breakpoints(model: SystemModel, tensordict: TensorDictBase):
@@ -44,7 +50,7 @@ class TabularPolicy(TensorDictModuleBase):
     Args:
         tables: the homes' Q-tables.
         params: the system's parameters (battery efficiencies for the aggregated map).
-        feature_index: position of ``grid_cost_position`` in the local observation.
+        bins: bins of each local feature of the observation (:func:`state_index`).
         epsilon: exploration probability in exploration mode.
         generator: generator of the exploration draws.
     """
@@ -56,17 +62,17 @@ class TabularPolicy(TensorDictModuleBase):
         self,
         tables: QTables,
         params: SystemParams,
-        feature_index: int,
+        bins: tuple[int, ...],
         epsilon: float = 0.1,
         generator: torch.Generator | None = None,
     ):
         super().__init__()
-        self.tables, self.feature_index, self.epsilon = tables, feature_index, epsilon
+        self.tables, self.bins, self.epsilon = tables, tuple(bins), epsilon
         self.generator = generator if generator is not None else torch.Generator().manual_seed(0)
         self.model = compile_system(params)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        state = state_index(tensordict, self.feature_index)
+        state = state_index(tensordict, self.bins)
         explore = exploration_type() in (ExplorationType.RANDOM, None)
         level = self.tables.act(state, self.epsilon if explore else 0.0, self.generator)
         mu = level.to(torch.float64) / (self.tables.n_levels - 1)

@@ -175,7 +175,8 @@ def test_negative_demand(files):
         load_csv_scenario(system_csv, homes_csv, HOURLY)
 
 
-def test_infeasible_ev_day(files):
+def with_an_infeasible_ev_day(files):
+    """The files with 2021-01-12 made infeasible for home 0's EV (more driving than the battery holds)."""
     scenario, system_csv, homes_csv = files
     plugged = scenario[schema.HOMES, schema.EV_PLUGGED]
     day, home = 1, 0
@@ -191,8 +192,29 @@ def test_infeasible_ev_day(files):
         return f
 
     _edit(homes_csv, change)
-    with pytest.raises(ScenarioError, match="day 2021-01-12, home 0, ev_driving_kwh: trips cannot be served"):
+    return system_csv, homes_csv
+
+
+def test_infeasible_ev_day(files):
+    system_csv, homes_csv = with_an_infeasible_ev_day(files)
+    with pytest.raises(ScenarioError, match="day 2021-01-12, home 0, ev_driving_kwh: trips cannot be served") as info:
         load_csv_scenario(system_csv, homes_csv, HOURLY)
+    assert "fix: raise system.ev.e_capacity_kwh" in str(info.value) and "data.infeasible_days=drop" in str(info.value)
+
+
+def test_an_infeasible_ev_day_is_left_out_and_the_run_goes_on(files, tmp_path, caplog):
+    """With data.infeasible_days=drop (the default of data sources) the other days run; the day is named."""
+    from local_flex.scenario.sources import DataConfig, load_dataset
+
+    with_an_infeasible_ev_day(files)
+    with caplog.at_level("WARNING"):
+        data = load_dataset(DataConfig(kind="csv", path=str(tmp_path), eval_days=1), {}, None, seed=0)
+    assert data.dropped_days == ["2021-01-12"]
+    assert "2021-01-12 left out: home 0" in caplog.text and "fix: raise system.ev.e_capacity_kwh" in caplog.text
+    dates = torch.cat([data.train[schema.DATE], data.evaluation[schema.DATE]]).tolist()
+    assert 20210112 not in dates and len(dates) == N_DAYS - 1
+    with pytest.raises(ScenarioError, match="2021-01-12"):
+        load_dataset(DataConfig(kind="csv", path=str(tmp_path), eval_days=1, infeasible_days="error"), {}, None, 0)
 
 
 def test_driving_while_plugged(files):

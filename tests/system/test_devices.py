@@ -186,3 +186,27 @@ def test_every_device_name_appears_in_the_nomenclature(device):
     text = (DOCS / "nomenclature.md").read_text()
     for key in (*device.state_keys, *device.window_keys, *device.decision_keys, *device.channels, device.action.name):
         assert f"`{key}`" in text, f"{device.name}: {key} is not in docs/nomenclature.md"
+
+
+def test_day_tables_are_built_once_per_scenario_and_rebuilt_when_it_changes():
+    from local_flex.scenario import generate_scenario
+    from local_flex.system import compile_system
+    from local_flex.system import model as model_module
+
+    params = SystemParams(n_homes=3)
+    days = generate_scenario(params, 2, seed=0)
+    model = compile_system(params)
+    built = []
+    real = model_module.build_day_tables
+    model_module.build_day_tables = lambda *a, **k: built.append(1) or real(*a, **k)
+    try:
+        first = model.day_tables(days, torch.float32)
+        assert model.day_tables(days, torch.float32) is first and len(built) == 1
+        wide = model.day_tables(days, torch.float64)
+        assert len(built) == 1 and torch.equal(wide.home.float(), first.home)
+        direct = real(days, model, dtype=torch.float32)
+        assert torch.equal(direct.home, first.home) and torch.equal(direct.system, first.system)
+        days["homes", "demand_kwh"].mul_(2.0)  # changed in place: the tables follow
+        assert model.day_tables(days, torch.float32) is not first and len(built) == 2
+    finally:
+        model_module.build_day_tables = real

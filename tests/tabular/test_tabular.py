@@ -6,10 +6,10 @@ from torchrl.envs.utils import step_mdp
 from local_flex.envs import FlexEnv, ObservationConfig
 from local_flex.tabular import QTables, TabularPolicy, aggregate, marginal_rewards
 from local_flex.tabular.learn import QLearningConfig
-from local_flex.tabular.policy import STATE_FEATURE, action_for_mu, mu_breakpoints, state_index
+from local_flex.tabular.policy import action_for_mu, mu_breakpoints, state_index
 
 F64 = torch.float64
-OBS = ObservationConfig(forecast=("grid_cost",), local=(STATE_FEATURE, "ev_energy"))
+OBS = ObservationConfig(forecast=("grid_cost",), local=("grid_cost_position", "ev_energy"))
 
 
 def env_at_step(steps=8, seed=0, log_info=True):
@@ -100,12 +100,16 @@ def test_greedy_policy_follows_the_table_and_state_is_the_cost_level():
     params, env, td = env_at_step(steps=12, log_info=False)
     tables = QTables(4, 3, 10)
     tables.q[..., 7] = 1.0
-    policy = TabularPolicy(tables, params, feature_index=0, epsilon=0.0)
+    tables.visits[...] = 1
+    policy = TabularPolicy(tables, params, bins=(3,), epsilon=0.0)
     out = policy(td.clone())
     assert (out["agents", "level"] == 7).all()
     position = td["agents", "observation", "local"][..., 0]
     assert ((position >= 0) & (position <= 1)).all()
-    torch.testing.assert_close(state_index(td, 0), (position * 3).long().clamp(0, 2))
+    torch.testing.assert_close(state_index(td, (3,)), (position * 3).long().clamp(0, 2))
+    soc = td["agents", "observation", "local"][..., 1]
+    both = (position * 3).long().clamp(0, 2) * 4 + (soc * 4).long().clamp(0, 3)
+    torch.testing.assert_close(state_index(td, (3, 4)), both)  # mixed radix, the first feature slowest
     with pytest.raises(ValueError, match="method = 'sarsa'"):
         QLearningConfig(method="sarsa")
 
@@ -118,3 +122,57 @@ def test_qlearning_trainer_runs_every_method(tmp_path, method):
     results = run_trainer("qlearning", [*overrides, "eval_every=4", "days_per_iteration=4", "optimum_days=8"], tmp_path)
     assert results["report"]["n_homes"] == 3 and (tmp_path / "qtables.pt").exists()
     assert "fraction_of_optimum" in results["report"]
+
+
+def test_the_greedy_action_is_a_learned_one_never_an_untried_level():
+    """Tables start at 0 and rewards are costs: without masking, every untried level would win the argmax."""
+    tables = QTables(n_homes=2, n_states=2, n_levels=5, default_level=4)
+    state, level = torch.tensor([[0, 0]]), torch.tensor([[1, 3]])
+    tables.update(state, level, torch.tensor([[-2.0, -5.0]], dtype=F64), learning_rate=0.5)
+    assert tables.greedy(torch.tensor([[0, 0]])).tolist() == [[1, 3]]
+    assert tables.greedy(torch.tensor([[1, 1]])).tolist() == [[4, 4]]  # nothing learned there: the default
+    assert tables.greedy_value(torch.tensor([[0, 1]])).tolist() == [[-1.0, 0.0]]
+
+
+def test_oiq_greedy_action_in_every_state_is_a_level_the_optimum_took_there():
+    from local_flex.optim.solve import solve_days
+    from local_flex.scenario import SystemParams, generate_scenario
+    from local_flex.system import compile_system
+    from local_flex.tabular.learn import OptimumLevels, run_day
+
+    params = SystemParams(n_homes=3)
+    days = generate_scenario(params, 6, seed=2)
+    config = QLearningConfig(method="oiq", state_bins={"grid_cost_position": 3, "time_of_day": 4})
+    optimum = OptimumLevels(compile_system(params), solve_days(days, params).get(("trajectory", "homes")), 10)
+    obs = ObservationConfig(forecast=("grid_cost",), local=config.state_features)
+    env = FlexEnv(days, params, mode="hourly", batch_size=3, day_sampling="random", observation=obs, seed=0)
+    tables = QTables(3, config.n_states, config.n_levels, config.default_level)
+    policy = TabularPolicy(tables, params, config.bins)
+    taken = torch.zeros(3, config.n_states, config.n_levels, dtype=torch.bool)
+    real_update = tables.update
+
+    def recording_update(state, level, target, learning_rate, hysteresis_beta=None):
+        homes = torch.arange(3).expand_as(state)
+        taken[homes, state, level] = True
+        return real_update(state, level, target, learning_rate, hysteresis_beta)
+
+    tables.update = recording_update
+    for _ in range(4):
+        run_day(env, tables, policy, config, epsilon=0.0, optimum=optimum)
+    states = torch.arange(config.n_states).expand(3, -1).T  # [S, n]
+    greedy = tables.greedy(states)  # [S, n]
+    for s in range(config.n_states):
+        for i in range(3):
+            if taken[i, s].any():
+                assert taken[i, s, greedy[s, i]], (i, s)
+            else:
+                assert greedy[s, i] == config.default_level
+
+
+def test_state_bins_are_checked():
+    with pytest.raises(ValueError, match="state_bins = 'price'"):
+        QLearningConfig(state_bins={"price": 3})
+    with pytest.raises(ValueError, match="state_bins.time_of_day = 0"):
+        QLearningConfig(state_bins={"time_of_day": 0})
+    config = QLearningConfig(state_bins={"ev_energy": 3, "grid_cost_position": 3, "time_of_day": 1})
+    assert config.state_features == ("grid_cost_position", "ev_energy") and config.n_states == 9
