@@ -4,7 +4,8 @@ A checkpoint holds the learner (networks and Adam moments; day-ahead mode keeps 
 part of the replay (day-ahead: without the next observations) and the generator states, shuffled and
 zlib-compressed. Its size grows with the replay until the replay is full (``replay.capacity`` days, at most
 ``replay.capacity_home_days`` home-days), so each run here trains until its replay is full (one update per
-iteration; the size does not depend on the number of updates) and stops before the final evaluation. Then a
+iteration; the size does not depend on the number of updates) and stops before the final evaluation: the default
+run's 60 iterations, and (where that leaves it part-filled) until the replay is full. Then a
 second run is killed half-way and resumed, and its final checkpoint must equal the uninterrupted one's learner.
 
 Targets (issue 13): <= 10 MB at 10 homes and <= 200 MB at 1000 homes.
@@ -32,10 +33,11 @@ TARGET_MB = {10: 10.0, 1000: 200.0}
 QUICK = ["preset=quick"]
 
 
-def overrides(n_homes: int, quick: bool) -> list[str]:
-    """Default settings, one update per iteration, as many iterations as the replay needs to fill."""
+def overrides(n_homes: int, quick: bool, full: bool) -> list[str]:
+    """Default settings, one update per iteration, and the default run's 60 iterations or (``full``) as many as
+    the replay needs to fill."""
     capacity_days = min(4096, 200_000 // n_homes)
-    iterations = 4 if quick else math.ceil(capacity_days / 16) + 1
+    iterations = 4 if quick else (math.ceil(capacity_days / 16) + 1 if full else 60)
     return [
         *(QUICK if quick else []),
         f"n_homes={n_homes}",
@@ -58,18 +60,19 @@ def same_state(a, b) -> bool:
     return a == b
 
 
-def measure(n_homes: int, quick: bool, workdir: Path) -> dict:
-    settings = [*overrides(n_homes, quick), f"cache_dir={workdir / 'cache'}"]
+def measure(n_homes: int, quick: bool, full: bool, workdir: Path) -> dict:
+    settings = [*overrides(n_homes, quick, full), f"cache_dir={workdir / 'cache'}"]
     start = time.perf_counter()
-    run_trainer("facmac", settings, workdir / f"whole_{n_homes}")
+    name = f"{n_homes}_{'full' if full else 'default'}"
+    run_trainer("facmac", settings, workdir / f"whole_{name}")
     seconds = time.perf_counter() - start
-    (path,) = checkpoints(workdir / f"whole_{n_homes}" / "checkpoints")
+    (path,) = checkpoints(workdir / f"whole_{name}" / "checkpoints")
     size_mb = path.stat().st_size / 1e6
     state = load_checkpoint(path)
     iterations = state["iteration"]
     # Killed half-way (an early stop) and resumed: the same final learner, replay and generators.
     half = max(1, iterations // 2)
-    killed = workdir / f"killed_{n_homes}"
+    killed = workdir / f"killed_{name}"
     run_trainer(
         "facmac",
         [*settings, f"train.checkpoint_every={half}", f"train.stop_after_iterations={half}"],
@@ -82,6 +85,7 @@ def measure(n_homes: int, quick: bool, workdir: Path) -> dict:
     filled = int(state["replay"]["exploration"]["_storage"]["_len"])
     return {
         "n_homes": n_homes,
+        "replay": "full" if full else "default run",
         "iterations": iterations,
         "replay_days_filled": filled,
         "checkpoint_mb": size_mb,
@@ -98,17 +102,21 @@ def main() -> None:
     parser.add_argument("--homes", type=int, nargs="+", default=[10, 1000])
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "checkpoints.json")
     args = parser.parse_args()
-    homes = [3] if args.quick else args.homes
+    cases = [(3, False)] if args.quick else [(n, full) for n in args.homes for full in (False, True)]
     rows = []
-    print(f"{'homes':>6s} {'iters':>6s} {'replay days':>11s} {'checkpoint MB':>13s} {'target':>7s} {'exact':>6s}")
+    print(
+        f"{'homes':>6s} {'replay':>12s} {'iters':>6s} {'days':>6s} {'checkpoint MB':>13s} {'target':>7s} {'exact':>6s}"
+    )
     with tempfile.TemporaryDirectory() as tmp:
-        for n in homes:
-            row = measure(n, args.quick, Path(tmp))
+        for n, full in cases:
+            if full and min(4096, 200_000 // n) <= 60 * 16:
+                continue  # the default run already fills the replay
+            row = measure(n, args.quick, full, Path(tmp))
             rows.append(row)
             target = "-" if row["target_mb"] is None else f"{row['target_mb']:.0f}"
             print(
-                f"{n:6d} {row['iterations']:6d} {row['replay_days_filled']:11d} {row['checkpoint_mb']:13.2f} "
-                f"{target:>7s} {str(row['resume_bit_exact']):>6s}",
+                f"{n:6d} {row['replay']:>12s} {row['iterations']:6d} {row['replay_days_filled']:6d} "
+                f"{row['checkpoint_mb']:13.2f} {target:>7s} {str(row['resume_bit_exact']):>6s}",
                 flush=True,
             )
     atomic_write_json(args.out, {"rows": rows, "threads": torch.get_num_threads()})

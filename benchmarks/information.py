@@ -66,7 +66,9 @@ def main() -> None:
     args = parser.parse_args()
     homes = 3 if args.quick else args.homes
     rows = []
-    header = f"{'study':>11s} {'run':>22s} {'homes':>5s} {'method, information':>34s} {'frac':>6s} {'ref':>6s} {'s':>6s}"
+    header = (
+        f"{'study':>11s} {'run':>22s} {'homes':>5s} {'method, information':>34s} {'frac':>6s} {'ref':>6s} {'s':>6s}"
+    )
     print(header)
     with tempfile.TemporaryDirectory() as scratch:
         runs_dir = args.runs_dir or Path(scratch)

@@ -52,3 +52,16 @@ def test_import_direction(package):
             if parts[0] == "local_flex" and len(parts) > 1:
                 assert parts[1] not in FORBIDDEN[package], f"{path.relative_to(PACKAGE)} imports {name}"
             assert parts[0] not in THIRD_PARTY_FORBIDDEN.get(package, set()), f"{path} imports {name}"
+
+
+@pytest.mark.parametrize("module", ["checks.py", "registry.py", "io.py"])
+def test_base_modules_import_nothing_of_the_library(module):
+    """Value checks, registries and atomic file writing sit under everything (every layer may use them)."""
+    for name in imported_modules(PACKAGE / module):
+        assert not name.startswith("local_flex"), f"{module} imports {name}"
+
+
+def test_the_library_never_imports_the_trainers():
+    for path in PACKAGE.rglob("*.py"):
+        for name in imported_modules(path):
+            assert not name.startswith("trainers"), f"{path.relative_to(PACKAGE)} imports {name}"
