@@ -16,6 +16,7 @@ Sign convention: positive power is import (a home drawing from the feeder). See 
 """
 
 from .ac import ACResult, ac_power_flow, has_power_grid_model
+from .config import NetworkConfig
 from .costs import (
     NetworkCosts,
     limit_excess_kw,
@@ -36,6 +37,7 @@ __all__ = [
     "BUILT_IN_FEEDERS",
     "Feeder",
     "FlowResult",
+    "NetworkConfig",
     "NetworkCosts",
     "NetworkError",
     "NetworkModel",
