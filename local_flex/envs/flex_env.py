@@ -24,6 +24,10 @@ key                                       shape                 meaning
 ``("info", ...)``                          ``[B]`` / ``[B, T]``  system costs and substation import
 ``"step"``, ``"day_index"``                ``[B, 1]``            step of the day, day of the scenario pool
 ========================================  ====================  =============================================
+
+With an LV feeder (``params.network``) the info gains its cost terms and outputs (``network_gbp``, ...,
+``("agents", "info", "voltage_pu")``, ``("info", "transformer_loading_pu")``) and, in hourly mode, every home
+carries what its meter measured over the last step (``("agents", "voltage_pu")``, docs/network.md).
 """
 
 from __future__ import annotations
@@ -41,16 +45,6 @@ from local_flex.system import DayTables, StepCosts, compile_system
 
 MODES = ("hourly", "day_ahead")
 DAY_SAMPLING = ("sequential", "random")
-SYSTEM_INFO_KEYS = (
-    "grid_import_kwh",
-    "grid_gbp",
-    "bill_gbp",
-    "emissions_gbp",
-    "distribution_gbp",
-    "storage_gbp",
-)
-HOME_COST_KEYS = ("distribution_gbp", "storage_gbp")
-"""Per-home cost terms under ``("agents", "info")``."""
 
 
 class FlexEnv(EnvBase):
@@ -143,9 +137,21 @@ class FlexEnv(EnvBase):
 
     @property
     def home_info_keys(self) -> tuple[str, ...]:
-        """Per-home keys under ``("agents", "info")``: every decision, the heating conflicts, per-home costs."""
+        """Per-home keys under ``("agents", "info")``: every decision, the heating conflicts, per-home costs and
+        the couplings' per-home outputs."""
         conflict = ("heat_conflict",) if self.model.has("heating") else ()
-        return self.model.decision_keys + conflict + HOME_COST_KEYS
+        return self.model.decision_keys + conflict + self.model.home_cost_keys + self.model.home_output_keys
+
+    @property
+    def system_info_keys(self) -> tuple[str, ...]:
+        """Keys under ``"info"``: the substation import, every system cost term and the couplings' outputs."""
+        return ("grid_import_kwh", *self.model.system_cost_keys, *self.model.system_output_keys)
+
+    @property
+    def state_keys(self) -> tuple[str, ...]:
+        """Keys of the home state under ``"agents"`` (hourly mode): the devices' and what the homes measure of the
+        couplings."""
+        return self.model.state_keys + self.model.coupling_state_keys
 
     # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:
@@ -163,7 +169,7 @@ class FlexEnv(EnvBase):
             )
         }
         if not day_ahead:
-            for key in self.model.state_keys:
+            for key in self.state_keys:
                 agents[key] = Unbounded(shape=(b, n), dtype=dtype, device=device)
             agents["window"] = Composite(
                 {k: _leaf_spec((b, n), k in bools, dtype, device) for k in self.model.window_keys},
@@ -185,7 +191,7 @@ class FlexEnv(EnvBase):
                 device=device,
             )
             root["info"] = Composite(
-                {k: Unbounded(shape=(b, *tail), dtype=dtype, device=device) for k in SYSTEM_INFO_KEYS},
+                {k: Unbounded(shape=(b, *tail), dtype=dtype, device=device) for k in self.system_info_keys},
                 shape=(b,),
                 device=device,
             )
@@ -251,6 +257,7 @@ class FlexEnv(EnvBase):
             return self._output(day, step, None, None, None, None, None)
         state = self.model.initial_state(self.tables.constants, b)
         windows = self.model.windows(state, self.tables.step_row(day, step), self.tables.constants)
+        state.update(self.model.coupling_state(windows))
         return self._output(day, step, state, windows, None, None, None)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -271,6 +278,7 @@ class FlexEnv(EnvBase):
         # After the last step the next windows are never used; the last step's data stands in for them.
         next_row = self.tables.step_row(day, next_step.clamp(max=self.n_steps - 1))
         next_windows = model.windows(next_state, next_row, c)
+        next_state.update(model.coupling_state(next_windows, cost))
         return self._output(day, next_step, next_state, next_windows, decisions, windows, cost)
 
     def _day_ahead_step(self, day: torch.Tensor, plan: torch.Tensor) -> TensorDictBase:
@@ -290,7 +298,12 @@ class FlexEnv(EnvBase):
             # Stacked time-major (contiguous writes), then viewed with time last.
             return {k: torch.stack([d[k] for d in dicts], 0).movedim(0, -1) for k in dicts[0]}
 
-        cost = StepCosts(stacked([p[2].system for p in per_step]), stacked([p[2].homes for p in per_step]))
+        cost = StepCosts(
+            stacked([p[2].system for p in per_step]),
+            stacked([p[2].homes for p in per_step]),
+            model.additive_keys,
+            stacked([p[2].extra for p in per_step]),
+        )
         decisions = windows = None
         if self.log_info:
             decisions = stacked([p[0] for p in per_step])
@@ -343,15 +356,18 @@ class FlexEnv(EnvBase):
         home = dict(decisions)
         if self.model.has("heating"):
             home["heat_conflict"] = windows["heat_conflict"]
-        for key in HOME_COST_KEYS:
+        for key in self.model.home_cost_keys:
             home[key] = cost.homes[key]
+        for key in self.model.home_output_keys:
+            home[key] = cost.extra[key]
         system = {"grid_import_kwh": decisions["p_net_kwh"].sum(1)}
-        system.update({k: cost.system[k] for k in SYSTEM_INFO_KEYS[1:]})
+        system.update({k: cost.system[k] for k in self.model.system_cost_keys})
+        system.update({k: cost.extra[k] for k in self.model.system_output_keys})
         return TensorDict(home, batch_size=(b, n)), TensorDict(system, batch_size=(b,))
 
 
 def state_and_windows(model, tensordict: TensorDictBase) -> tuple[dict, dict]:
-    """The home state and the windows an hourly environment's output ``tensordict`` carries, by key."""
+    """The devices' state and the windows an hourly environment's output ``tensordict`` carries, by key."""
     agents = tensordict.get("agents")
     window = agents.get("window")
     return {k: agents.get(k) for k in model.state_keys}, {k: window.get(k) for k in model.window_keys}

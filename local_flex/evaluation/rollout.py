@@ -8,11 +8,12 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
-from local_flex.envs.flex_env import SYSTEM_INFO_KEYS, FlexEnv
+from local_flex.envs.flex_env import FlexEnv
 from local_flex.envs.observations import ObservationConfig
 from local_flex.scenario.params import SystemParams
 
 COST_KEYS = ("total_gbp", "grid_gbp", "bill_gbp", "emissions_gbp", "distribution_gbp", "storage_gbp")
+"""Per-day cost keys of every system (``SystemModel.cost_keys``: with a feeder also its terms)."""
 
 
 def run_policy(
@@ -41,8 +42,10 @@ def run_policy(
         trajectory: also return every step's decisions and costs.
 
     Returns:
-        A TensorDict ``[days]`` with the day's system cost terms (``COST_KEYS``), ``heat_conflicts`` (count),
-        ``comfort_violation_kh`` (summed over homes and steps), and
+        A TensorDict ``[days]`` with the day's system cost terms (``SystemModel.cost_keys``: ``COST_KEYS`` and,
+        with a feeder, ``network_gbp`` and its parts), ``heat_conflicts`` (count), ``comfort_violation_kh``
+        (summed over homes and steps), with a feeder its day metrics (``FeederCoupling.metric_keys``:
+        under-voltage home-hours, ...), and
         under ``"homes"`` ``[days, n]`` the per-home day totals of distribution and storage costs and net import;
         with ``trajectory=True`` also ``"trajectory"``: ``("homes", k)`` ``[days, n, T]`` for every per-home
         info key, ``("homes", "action")`` ``[days, n, T, A]`` (the actions taken) and ``k`` ``[days, T]`` for every
@@ -75,10 +78,12 @@ def _run_chunk(env: FlexEnv, policy, trajectory: bool) -> TensorDict:
         homes = torch.stack(homes_info, dim=-1)  # [B, n] td of [B, n, T]
         system = torch.stack(system_info, dim=-1)
     b, n = env.batch_size[0], env.n_homes
-    system_t = {k: system.get(k) for k in SYSTEM_INFO_KEYS}  # [B, T]
+    model = env.model
+    system_t = {k: system.get(k) for k in env.system_info_keys}  # [B, T]
     homes_t = {k: homes.get(k) for k in env.home_info_keys}  # [B, n, T]
-    day = {k: system_t[k].sum(time_dim) for k in COST_KEYS if k != "total_gbp"}
-    day["total_gbp"] = day["grid_gbp"] + day["distribution_gbp"] + day["storage_gbp"]
+    day = {k: system_t[k].sum(time_dim) for k in model.system_cost_keys}
+    day["total_gbp"] = model.total(day)
+    day.update(model.day_metrics(system_t, homes_t))
     conflicts = homes_t.get("heat_conflict")
     day["heat_conflicts"] = conflicts.sum((-1, -2)) if conflicts is not None else torch.zeros(b, dtype=torch.int64)
     comfort = homes_t.get("comfort_violation_kh")
@@ -86,7 +91,7 @@ def _run_chunk(env: FlexEnv, policy, trajectory: bool) -> TensorDict:
         comfort.sum((-1, -2)) if comfort is not None else torch.zeros(b, dtype=env.float_dtype)
     )
     day["homes"] = TensorDict(
-        {k: homes_t[k].sum(time_dim) for k in ("distribution_gbp", "storage_gbp", "p_net_kwh")},
+        {k: homes_t[k].sum(time_dim) for k in (*model.home_cost_keys, "p_net_kwh")},
         batch_size=(b, n),
     )
     out = TensorDict(day, batch_size=(b,))

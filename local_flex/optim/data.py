@@ -3,7 +3,7 @@
 The optimiser reads exactly the arrays the environment reads: the day tables (:mod:`local_flex.system.tables`)
 hold the EV energy bounds of the backward recursion, the flexible-load schedule, the free thermal response and
 the effective comfort bounds once for all days; here each device slices its member homes' channels
-(:meth:`~local_flex.system.devices.base.Device.cvx_data`) and the coupling its system series.
+(:meth:`~local_flex.system.devices.base.Device.cvx_data`) and the couplings their system series.
 """
 
 from __future__ import annotations
@@ -14,7 +14,6 @@ import numpy as np
 import torch
 
 from local_flex.system import DayTables, SystemModel, compile_system
-from local_flex.system.couplings import SubstationCoupling
 from local_flex.system.devices import Device
 
 BASE_KEY = "base_load_kwh"
@@ -38,21 +37,23 @@ class DevicePart:
 
 @dataclass(frozen=True)
 class ProblemStructure:
-    """What fixes the shape of the program: sizes, which homes have which device, their constants, the coupling.
+    """What fixes the shape of the program: sizes, which homes have which device, their constants, the couplings.
 
-    Everything here pickles cheaply to worker processes (numpy arrays, numbers, the device rows).
+    Everything here pickles to worker processes (numpy arrays, numbers, the device rows, the couplings: the
+    substation's parameters and, with a feeder, its network model).
     """
 
     n_homes: int
     n_steps: int
     parts: tuple[DevicePart, ...]
-    coupling: SubstationCoupling
+    couplings: tuple
+    """The coupling stage in order (:attr:`local_flex.system.SystemModel.couplings`)."""
 
     @property
     def shapes(self) -> dict[str, tuple[int, ...]]:
         """Shape of each per-day data array."""
         T = self.n_steps
-        out: dict[str, tuple[int, ...]] = {key: (T,) for key in self.coupling.cvx_keys}
+        out: dict[str, tuple[int, ...]] = {key: (T,) for c in self.couplings for key in c.cvx_keys}
         out[BASE_KEY] = (self.n_homes, T)
         for part in self.parts:
             out.update({part.key(k): (len(part.members), T) for k in part.device.cvx_keys})
@@ -73,7 +74,7 @@ def problem_structure(params) -> ProblemStructure:
             k: v.numpy().astype(np.float64)[members] for k, v in dev.constants(model.homes, model.params.dt_h).items()
         }
         parts.append(DevicePart(dev, members, constants))
-    return ProblemStructure(model.n_homes, model.n_steps, tuple(parts), model.coupling)
+    return ProblemStructure(model.n_homes, model.n_steps, tuple(parts), model.couplings)
 
 
 def day_data(tables: DayTables, structure: ProblemStructure) -> dict[str, np.ndarray]:
@@ -91,7 +92,7 @@ def day_data(tables: DayTables, structure: ProblemStructure) -> dict[str, np.nda
 
         return channel
 
-    out = structure.coupling.cvx_data(tables.system)
+    out = {k: v for c in structure.couplings for k, v in c.cvx_data(tables.system).items()}
     out[BASE_KEY] = channels(None)("fixed_kwh") - channels(None)("pv_kwh")
     for part in structure.parts:
         own = part.device.cvx_data(channels(part.members), part.constants)

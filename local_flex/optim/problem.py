@@ -5,8 +5,9 @@ set; a day only sets the values of its :class:`cvxpy.Parameter` s, so cvxpy's ca
 "compilation") runs once and every later day goes straight to the solver. The program is built by one loop over
 the device table: each device contributes its variables, constraints, terms of the home balance and wear
 (:meth:`~local_flex.system.devices.base.Device.cvx`) for its member homes only; sparse selection matrices place
-them in the ``[n, T]`` home balance; the coupling stage (the substation) adds the system's cost. All variables
-are matrices ``[homes, T]``; there is no loop over homes or steps.
+them in the ``[n, T]`` home balance; the coupling stage (the substation, and the LV feeder's LinDistFlow constraints
+and penalties when the system has one) adds the system's cost. All variables are matrices ``[homes, T]`` (the
+feeder's ``[branches, T]``); there is no loop over homes or steps.
 """
 
 from __future__ import annotations
@@ -163,8 +164,13 @@ class DayProblem:
         # C_g and the loss weight multiply, is parameter-free (DPP: a parameter may only multiply such terms).
         net = cp.Variable((n, T), name="p_net_kwh")
         constraints.append(net == p_net)
-        coupling_constraints, linear, quadratic = s.coupling.cvx(net, P, T)
-        constraints += coupling_constraints
+        linear, quadratic = None, None
+        for coupling in s.couplings:  # the substation, then the LV feeder when there is one
+            coupling_constraints, coupling_linear, coupling_quadratic = coupling.cvx(net, P, T)
+            constraints += coupling_constraints
+            linear = coupling_linear if linear is None else linear + coupling_linear
+            if coupling_quadratic is not None:
+                quadratic = coupling_quadratic if quadratic is None else quadratic + coupling_quadratic
         # The linear cost terms sit in one scalar variable: cvxpy expands the coefficients of a quadratic objective
         # into a dense [objective variables x parameter entries] table (155 GiB at n = 1000 with the [n, T]
         # variables in the objective), so the objective keeps T + 1 variables.

@@ -41,8 +41,8 @@ from local_flex.system import DayTables, SystemModel, build_day_tables, compile_
 logger = logging.getLogger(__name__)
 
 COST_KEYS = ("total_gbp", "grid_gbp", "bill_gbp", "emissions_gbp", "distribution_gbp", "storage_gbp")
-"""Per-day cost keys, the same as :data:`local_flex.evaluation.rollout.COST_KEYS` (tested)."""
-SYSTEM_INFO_KEYS = ("grid_import_kwh", "grid_gbp", "bill_gbp", "emissions_gbp", "distribution_gbp", "storage_gbp")
+"""Per-day cost keys without a feeder, the same as :data:`local_flex.evaluation.rollout.COST_KEYS` (tested);
+``SystemModel.cost_keys`` has every system's."""
 FAMILIES = ("EV battery",)
 """Constraint families an infeasible day is attributed to (comfort and flexible load are always feasible)."""
 PROGRESS_MIN_DAYS = 20
@@ -338,22 +338,27 @@ def realise_days(tables: DayTables, primaries: dict[str, torch.Tensor]) -> Tenso
     def over_time(dicts: list[dict]) -> dict:
         return {k: torch.stack([d[k] for d in dicts], -1) for k in dicts[0]}
 
-    system_t = over_time([{"grid_import_kwh": d["p_net_kwh"].sum(-1), **cost.system} for d, _, cost in steps])
-    system_t = {k: system_t[k] for k in SYSTEM_INFO_KEYS}
-    homes_t = over_time([{**d, **cost.homes} for d, _, cost in steps])
+    system_t = over_time(
+        [{"grid_import_kwh": d["p_net_kwh"].sum(-1), **cost.system, **cost.extra} for d, _, cost in steps]
+    )
+    system_t = {k: system_t[k] for k in ("grid_import_kwh", *model.system_cost_keys, *model.system_output_keys)}
+    homes_t = over_time(
+        [{**d, **cost.homes, **{k: cost.extra[k] for k in model.home_output_keys}} for d, _, cost in steps]
+    )
     conflicts = (
         over_time([{"heat_conflict": w["heat_conflict"]} for _, w, _ in steps])["heat_conflict"]
         if model.has("heating")
         else torch.zeros(n_days, n, n_steps, dtype=torch.bool)
     )
     homes_t["heat_conflict"] = conflicts
-    day = {k: system_t[k].sum(-1) for k in COST_KEYS if k != "total_gbp"}
-    day["total_gbp"] = day["grid_gbp"] + day["distribution_gbp"] + day["storage_gbp"]
+    day = {k: system_t[k].sum(-1) for k in model.system_cost_keys}
+    day["total_gbp"] = model.total(day)
+    day.update(model.day_metrics(system_t, homes_t))
     day["heat_conflicts"] = conflicts.sum((-1, -2))
     comfort = homes_t.get("comfort_violation_kh")
     day["comfort_violation_kh"] = comfort.sum((-1, -2)) if comfort is not None else torch.zeros(n_days, dtype=f64)
     day["homes"] = TensorDict(
-        {k: homes_t[k].sum(-1) for k in ("distribution_gbp", "storage_gbp", "p_net_kwh")}, batch_size=(n_days, n)
+        {k: homes_t[k].sum(-1) for k in (*model.home_cost_keys, "p_net_kwh")}, batch_size=(n_days, n)
     )
     trajectory = dict(system_t)
     trajectory["homes"] = TensorDict(homes_t, batch_size=(n_days, n))

@@ -297,6 +297,9 @@ class SystemParams:
     pv: PVParams = field(default_factory=PVParams)
     battery: BatteryParams = field(default_factory=BatteryParams)
     grid: GridParams = field(default_factory=GridParams)
+    network: Any = None
+    """The LV feeder under the homes: a ``local_flex.network.NetworkConfig`` (or a mapping of its fields), built
+    into the coupling stage by ``local_flex.system``; ``None``: no feeder (the substation alone)."""
 
     def __post_init__(self) -> None:
         if isinstance(self.n_homes, bool) or not isinstance(self.n_homes, int) or self.n_homes < 1:
@@ -481,11 +484,11 @@ class SystemParams:
         """Build from a nested mapping (e.g. a Hydra/OmegaConf node); unknown keys raise, naming the key."""
         config = dict(config)
         groups = _GROUPS
-        allowed = {"n_homes", "dt_h", *groups}
+        allowed = {"n_homes", "dt_h", "network", *groups}
         unknown = sorted(set(config) - allowed)
         if unknown:
             raise ParameterError(f"unknown parameter group or field {unknown[0]!r}; valid: {sorted(allowed)}")
-        kwargs: dict[str, Any] = {k: config[k] for k in ("n_homes", "dt_h") if k in config}
+        kwargs: dict[str, Any] = {k: config[k] for k in ("n_homes", "dt_h", "network") if k in config}
         for name, group_cls in groups.items():
             sub = dict(config.get(name) or {})
             names = {f.name for f in dataclasses.fields(group_cls)}

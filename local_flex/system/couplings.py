@@ -1,17 +1,30 @@
 """The coupling stage: what couples the homes, computed after the per-home devices (docs/architecture.md).
 
-A coupling reads every home's net import of a step and returns system cost terms ``[B]`` and per-home terms
-``[B, n]``; its ``cvx`` method gives the optimiser the same terms as convex expressions. Today's coupling is the
-substation (energy bill and emissions of the substation's net import with the quadratic loss term, and the
-distribution charge on each home's exports); a low-voltage feeder is the next.
+A coupling reads every home's net import of a step and returns system cost terms ``[B]``, per-home terms
+``[B, n]`` and outputs that are not costs (voltages, loadings); its ``cvx`` method gives the optimiser the same
+terms as convex expressions. Every coupling declares its names:
+
+- ``system_terms``: its system cost terms, of which ``additive`` sum to its part of the step's cost (the others
+  split one of them, e.g. the energy bill and the emissions split the grid cost);
+- ``home_terms``: its per-home cost terms (each the home's share of a system term);
+- ``system_outputs`` / ``home_outputs``: what else it computes, ``[B]`` / ``[B, n]``;
+- ``state_keys``: what a home measures of it at its own connection point, carried to the next step (hourly mode);
+- ``cvx_keys``: its per-day data of the optimiser's program.
+
+The substation (energy bill and emissions of the substation's net import with the quadratic loss term, and the
+distribution charge on each home's exports) is always there; the LV feeder (:class:`FeederCoupling`) when the
+system has a network.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import torch
 
+from local_flex.network import NetworkModel, network_costs, network_metrics
+from local_flex.network.config import NetworkConfig
 from local_flex.physics import costs
 from local_flex.scenario.params import GridParams
 
@@ -24,7 +37,8 @@ class StepCosts:
     """Cost terms of one step [GBP]: system terms ``[*B]`` and per-home terms ``[*B, n]``.
 
     ``additive`` names the system terms whose sum is the step's cost (the others split one of them, e.g. the
-    energy bill and the emissions split the grid cost).
+    energy bill and the emissions split the grid cost); ``extra`` holds the couplings' outputs that are not costs
+    (``[*B]`` or ``[*B, n]``: the feeder's voltages and transformer loading).
     """
 
     system: dict[str, torch.Tensor]
@@ -42,14 +56,19 @@ class SubstationCoupling:
     distribution charge ``C_d max(-p_i, 0)`` on each home's exports (docs/model.md "Costs and reward")."""
 
     system_terms = ("grid_gbp", "bill_gbp", "emissions_gbp", "distribution_gbp")
+    additive = ("grid_gbp", "distribution_gbp")
     home_terms = ("distribution_gbp",)
+    system_outputs: tuple[str, ...] = ()
+    home_outputs: tuple[str, ...] = ()
+    state_keys: tuple[str, ...] = ()
     cvx_keys = ("grid_cost_gbp_per_kwh", "loss_weight")
 
     def __init__(self, grid: GridParams):
         self.grid = grid
 
-    def step(self, p_net_kwh: torch.Tensor, system_row: torch.Tensor) -> tuple[dict, dict]:
-        """Terms of one step: ``p_net_kwh`` ``[B, n]``, ``system_row`` ``[B, 3]`` (:data:`SYSTEM_CHANNELS`)."""
+    def step(self, p_net_kwh: torch.Tensor, system_row: torch.Tensor) -> tuple[dict, dict, dict]:
+        """Terms of one step: ``p_net_kwh`` ``[B, n]``, ``system_row`` ``[B, 3]`` (:data:`SYSTEM_CHANNELS`);
+        returns the system terms, the per-home terms and the outputs (none)."""
         price, carbon_cost = system_row[..., 0], system_row[..., 1]
         bill, emissions = costs.grid_cost(p_net_kwh.sum(-1), price, carbon_cost, self.grid.eps_grid_per_kwh)
         home_distribution = costs.export_charge(p_net_kwh, self.grid.c_distribution_gbp_per_kwh)
@@ -59,7 +78,14 @@ class SubstationCoupling:
             "emissions_gbp": emissions,
             "distribution_gbp": home_distribution.sum(-1),
         }
-        return system, {"distribution_gbp": home_distribution}
+        return system, {"distribution_gbp": home_distribution}, {}
+
+    def initial_state(self, windows: dict) -> dict:
+        return {}
+
+    def day_metrics(self, system_t: dict, homes_t: dict) -> dict:
+        """Metrics of whole days (none: the substation's costs are the report's terms)."""
+        return {}
 
     # ------------------------------------------------------------------ optimiser
     def cvx_data(self, system_table) -> dict:
@@ -91,3 +117,123 @@ class SubstationCoupling:
         constraints = [export >= -net, g == cp.sum(net, axis=0), loss == cp.multiply(P["loss_weight"], g)]
         linear = P["grid_cost_gbp_per_kwh"] @ g + self.grid.c_distribution_gbp_per_kwh * cp.sum(export)
         return constraints, linear, cp.sum_squares(loss)
+
+
+class FeederCoupling:
+    """The LV feeder under the homes: LinDistFlow voltages at every home's connection point and the transformer
+    loading of the step's net imports, priced by the network penalties (docs/network.md).
+
+    Composes the feeder, the placement of the homes on its buses and the :class:`~local_flex.network.NetworkModel`
+    that :class:`~local_flex.network.config.NetworkConfig` describes (built once, here). A step is one
+    ``[B, n] @ [n, n]`` matmul (LinDistFlow in squared voltage with the fixed power factor folded in) and a few
+    elementwise penalties, on the device and dtype of the net imports.
+
+    Terms: ``network_gbp`` (additive: the step's network penalty) split into ``voltage_gbp`` (summed over the
+    homes' connection points), ``transformer_gbp`` (loading above the rating) and ``limit_gbp`` (import or export
+    beyond the aggregate limits); per home ``voltage_gbp`` (the penalty at its own connection point). Outputs:
+    ``voltage_pu`` ``[B, n]`` at each home and ``transformer_loading_pu`` ``[B]``. State: ``voltage_pu``, what a home's
+    meter measured over the last step (before the first step: the voltage with every home at its base import).
+
+    Args:
+        config: the feeder, placement and prices (``enabled`` is not read: the system builds a feeder only when on).
+        n_homes: the fleet size.
+        dt_h: the step length [h] (net imports are kWh per step; the power flow takes kW).
+
+    Raises:
+        ValueError: one line naming the ``network.<key>`` at fault (a feeder that does not load, a bus that does
+            not exist, more homes than buses).
+    """
+
+    system_terms = ("network_gbp", "voltage_gbp", "transformer_gbp", "limit_gbp")
+    additive = ("network_gbp",)
+    home_terms = ("voltage_gbp",)
+    system_outputs = ("transformer_loading_pu",)
+    home_outputs = ("voltage_pu",)
+    state_keys = ("voltage_pu",)
+    cvx_keys: tuple[str, ...] = ()
+    metric_keys = (
+        "under_voltage_home_h",
+        "over_voltage_home_h",
+        "v_min_pu",
+        "v_max_pu",
+        "transformer_overload_h",
+        "transformer_loading_max_pu",
+    )
+    """Keys of :meth:`day_metrics` (:func:`local_flex.network.network_metrics`; the penalty is the cost term
+    ``network_gbp``)."""
+
+    def __init__(self, config: NetworkConfig, n_homes: int, dt_h: float):
+        self.config = config
+        self.feeder = config.load()
+        self.placement = config.place(self.feeder, n_homes)
+        self.network = NetworkModel(self.feeder, self.placement, power_factor=config.power_factor)
+        self.params = config.params
+        self.dt_h = float(dt_h)
+
+    def flow(self, p_net_kwh: torch.Tensor, **kwargs):
+        """LinDistFlow of net imports ``[..., n]`` [kWh per step] (:meth:`NetworkModel.lindistflow`)."""
+        return self.network.lindistflow(p_net_kwh / self.dt_h, **kwargs)
+
+    def step(self, p_net_kwh: torch.Tensor, system_row: torch.Tensor) -> tuple[dict, dict, dict]:
+        """Terms of one step: ``p_net_kwh`` ``[B, n]`` (``system_row`` is not read: the network has no prices per
+        step); returns the system terms, the per-home terms and the outputs."""
+        flow = self.flow(p_net_kwh)
+        penalty = network_costs(
+            flow.v2_pu,
+            flow.transformer_loading_pu,
+            flow.p_transformer_kw,
+            transformer_rating_kva=self.network.transformer_rating_kva,
+            params=self.params,
+            dt_h=self.dt_h,
+        )
+        system = {
+            "network_gbp": penalty.total_gbp,
+            "voltage_gbp": penalty.voltage_gbp.sum(-1),
+            "transformer_gbp": penalty.transformer_gbp,
+            "limit_gbp": penalty.limit_gbp,
+        }
+        outputs = {"voltage_pu": flow.v_pu, "transformer_loading_pu": flow.transformer_loading_pu}
+        return system, {"voltage_gbp": penalty.voltage_gbp}, outputs
+
+    def initial_state(self, windows: dict) -> dict:
+        """What the meters read before the first step: every home at its base import (fixed demand minus PV)."""
+        return {"voltage_pu": self.flow(windows["base_import_kwh"]).v_pu}
+
+    def day_metrics(self, system_t: dict, homes_t: dict) -> dict:
+        """Network metrics of whole days ``[days]`` (:attr:`metric_keys`) from every step's outputs:
+        ``voltage_pu`` ``[days, n, T]`` and ``transformer_loading_pu`` ``[days, T]``."""
+        return network_metrics(
+            homes_t["voltage_pu"].transpose(-1, -2),
+            system_t["transformer_loading_pu"],
+            params=self.params,
+            dt_h=self.dt_h,
+        )
+
+    def describe(self) -> dict:
+        """The feeder, the placement and the prices, JSON-serialisable (saved with every run)."""
+        return {
+            "config": {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self.config).items()},
+            "feeder": self.feeder.summary(),
+            "placement": self.placement.to_dict(),
+            "reduced_tree_branches": int(self.network.tree.n_branches),
+        }
+
+    # ------------------------------------------------------------------ optimiser
+    def cvx_data(self, system_table) -> dict:
+        """No per-day data (the slack voltage and the prices are fixed)."""
+        return {}
+
+    def cvx(self, net, parameters, n_steps: int):
+        """``(constraints, linear cost, quadratic cost)`` of the net imports ``net`` (a variable ``[n, T]``).
+
+        LinDistFlow on the reduced tree as sparse equalities (:func:`local_flex.network.cvx.lindistflow_cvx`); its
+        penalty is convex and piecewise linear, carried by one scalar variable above it (its epigraph), so the
+        program's linear cost stays an affine expression. Only constant matrices multiply variables: DPP.
+        """
+        import cvxpy as cp
+
+        from local_flex.network.cvx import lindistflow_cvx
+
+        part = lindistflow_cvx(self.network, net, self.dt_h, self.params)
+        penalty = cp.Variable(name="network_gbp")
+        return [*part.constraints, penalty >= part.penalty_gbp], penalty, None

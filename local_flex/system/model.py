@@ -16,8 +16,9 @@ from collections import OrderedDict
 import torch
 from tensordict import TensorDict
 
-from local_flex.scenario.params import SystemParams
-from local_flex.system.couplings import StepCosts, SubstationCoupling
+from local_flex.network.config import NetworkConfig, source_digest
+from local_flex.scenario.params import ParameterError, SystemParams
+from local_flex.system.couplings import FeederCoupling, StepCosts, SubstationCoupling
 from local_flex.system.devices import Device, active_devices
 from local_flex.system.tables import DayTables, build_day_tables
 
@@ -32,8 +33,16 @@ HOUSEHOLD_DECISION_KEYS = ("consumption_kwh", "p_net_kwh")
 class SystemModel:
     """The system of ``params``: devices (only those some home has), couplings and per-home constants.
 
+    The couplings run after the homes, in order: the substation, then the LV feeder when ``params.network`` is
+    on (:func:`network_config`). Every cost term, output and state key of the system is the devices' and the
+    couplings' declared names (:attr:`system_cost_keys`, :attr:`home_cost_keys`, ...), so the environment, the
+    optimiser's accounting and the reports read them from here.
+
     Args:
         params: the validated parameters.
+
+    Raises:
+        ParameterError: a network that cannot be built (one line naming ``network.<key>``).
 
     Examples:
         >>> model = SystemModel(SystemParams(n_homes=2))
@@ -49,6 +58,14 @@ class SystemModel:
         self.homes: TensorDict = homes
         self.devices: tuple[Device, ...] = active_devices(homes)
         self.coupling = SubstationCoupling(params.grid)
+        network = network_config(params.network)
+        self.feeder: FeederCoupling | None = None
+        if network is not None:
+            try:
+                self.feeder = FeederCoupling(network, n, params.dt_h)
+            except ValueError as err:  # a NetworkError or a config check: the user's input
+                raise ParameterError(str(err).splitlines()[0]) from None
+        self.couplings = (self.coupling,) if self.feeder is None else (self.coupling, self.feeder)
         constants: dict[str, torch.Tensor] = {k: homes[k] for k in HOUSEHOLD_CONSTANTS}
         for dev in self.devices:
             for key, value in dev.constants(homes, params.dt_h).items():
@@ -116,6 +133,50 @@ class SystemModel:
     def has(self, name: str) -> bool:
         """Whether the device ``name`` is in the table (some home has it)."""
         return any(d.name == name for d in self.devices)
+
+    # ------------------------------------------------------------------ the couplings' names
+    @property
+    def system_cost_keys(self) -> tuple[str, ...]:
+        """System cost terms of a step, ``[B]`` each: the substation's, the wear, the feeder's (when on)."""
+        return self.coupling.system_terms + ("storage_gbp",) + sum((c.system_terms for c in self.couplings[1:]), ())
+
+    @property
+    def additive_keys(self) -> tuple[str, ...]:
+        """The system terms whose sum is the step's cost, in the order they are summed."""
+        return self.coupling.additive + ("storage_gbp",) + sum((c.additive for c in self.couplings[1:]), ())
+
+    @property
+    def home_cost_keys(self) -> tuple[str, ...]:
+        """Per-home cost terms of a step, ``[B, n]`` each."""
+        return self.coupling.home_terms + ("storage_gbp",) + sum((c.home_terms for c in self.couplings[1:]), ())
+
+    @property
+    def system_output_keys(self) -> tuple[str, ...]:
+        """The couplings' outputs per step that are not costs, ``[B]`` each (the transformer loading)."""
+        return sum((c.system_outputs for c in self.couplings), ())
+
+    @property
+    def home_output_keys(self) -> tuple[str, ...]:
+        """The couplings' outputs per step and home that are not costs, ``[B, n]`` each (the voltages)."""
+        return sum((c.home_outputs for c in self.couplings), ())
+
+    @property
+    def coupling_state_keys(self) -> tuple[str, ...]:
+        """What a home measures of the couplings at its connection point, carried to the next step ``[B, n]``."""
+        return sum((c.state_keys for c in self.couplings), ())
+
+    @property
+    def cost_keys(self) -> tuple[str, ...]:
+        """Cost keys of a day (a rollout's or the optimum's): ``total_gbp`` and every system cost term."""
+        return ("total_gbp", *self.system_cost_keys)
+
+    def total(self, terms: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The cost of ``terms`` (a step's or a day's): the additive terms summed in their order."""
+        keys = self.additive_keys
+        total = terms[keys[0]]
+        for key in keys[1:]:
+            total = total + terms[key]
+        return total
 
     # ------------------------------------------------------------------ tables
     def day_tables(
@@ -185,10 +246,27 @@ class SystemModel:
 
     def costs(self, decisions: Tensors, home_wear: torch.Tensor, system_row: torch.Tensor) -> StepCosts:
         """Cost terms of the step: the coupling stage on the net imports, plus the devices' wear."""
-        system, homes = self.coupling.step(decisions["p_net_kwh"], system_row)
+        system, homes, extra = self.coupling.step(decisions["p_net_kwh"], system_row)
         system["storage_gbp"] = home_wear.sum(-1)
         homes["storage_gbp"] = home_wear
-        return StepCosts(system, homes)
+        for coupling in self.couplings[1:]:
+            more_system, more_homes, more_extra = coupling.step(decisions["p_net_kwh"], system_row)
+            system.update(more_system)
+            homes.update(more_homes)
+            extra.update(more_extra)
+        return StepCosts(system, homes, self.additive_keys, extra)
+
+    def coupling_state(self, windows: Tensors, cost: StepCosts | None = None) -> Tensors:
+        """What the homes measure of the couplings (:attr:`coupling_state_keys`): after the step of ``cost``, or
+        before the first step (``cost`` None) from the windows of step 0."""
+        if cost is None:
+            return {k: v for c in self.couplings for k, v in c.initial_state(windows).items()}
+        return {k: cost.extra[k] for k in self.coupling_state_keys}
+
+    def day_metrics(self, system_t: Tensors, homes_t: Tensors) -> Tensors:
+        """The couplings' metrics of whole days ``[days]`` from every step's terms and outputs (``system_t``
+        ``[days, T]``, ``homes_t`` ``[days, n, T]`` by key); empty without a feeder."""
+        return {k: v for c in self.couplings for k, v in c.day_metrics(system_t, homes_t).items()}
 
 
 # ---------------------------------------------------------------------- compile once
@@ -196,9 +274,37 @@ _MODELS: OrderedDict[str, SystemModel] = OrderedDict()
 _MAX_MODELS = 8
 
 
+def network_config(network) -> NetworkConfig | None:
+    """``SystemParams.network`` as a :class:`NetworkConfig` (from a mapping of its fields too), or ``None`` when
+    there is no feeder (``None`` or ``enabled`` false).
+
+    Raises:
+        ParameterError: a value that is not a network configuration, or a field it does not have or allow.
+    """
+    if network is None:
+        return None
+    if isinstance(network, dict):
+        names = {f.name for f in dataclasses.fields(NetworkConfig)}
+        unknown = sorted(set(network) - names)
+        if unknown:
+            raise ParameterError(f"unknown field network.{unknown[0]}; valid: {sorted(names)}")
+        try:
+            network = NetworkConfig(**network)
+        except (ValueError, TypeError) as err:
+            raise ParameterError(str(err).splitlines()[0]) from None
+    if not isinstance(network, NetworkConfig):
+        raise ParameterError(f"network = {network!r}: must be a NetworkConfig, a mapping of its fields or None")
+    return network if network.enabled else None
+
+
 def params_fingerprint(params: SystemParams) -> str:
-    """A canonical JSON text of every parameter value (floats in full precision)."""
-    return json.dumps(dataclasses.asdict(params), sort_keys=True, default=list)
+    """A canonical JSON text of every parameter value (floats in full precision); with a feeder from a file, the
+    file's content hash too (without a feeder the text is what it was before the network existed)."""
+    values = dataclasses.asdict(params)
+    network = network_config(values.pop("network"))
+    if network is not None:
+        values["network"] = {**dataclasses.asdict(network), "feeder_sha256": source_digest(network.feeder)}
+    return json.dumps(values, sort_keys=True, default=list)
 
 
 def compile_system(params: SystemParams) -> SystemModel:

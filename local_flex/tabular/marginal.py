@@ -24,6 +24,8 @@ def marginal_rewards(env: FlexEnv, acted: TensorDictBase, default_action: torch.
         acted: the step's input and ``"next"`` output.
         default_action: the default action ``[B, n, 3]`` (e.g. the one of mu = 1).
     """
+    if env.model.feeder is not None:  # the voltages couple every home to every other: not these sums
+        raise ValueError("marginal rewards (omq) do not model the LV feeder: use method=iql or oiq with a network")
     counterfactual = acted.exclude("next").clone(False)
     counterfactual.set(("agents", "action"), default_action)
     default = env.step(counterfactual).get("next")

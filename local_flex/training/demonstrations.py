@@ -35,7 +35,7 @@ from local_flex.envs.observations import ObservationConfig
 from local_flex.evaluation.policies import DecisionPolicy, PlanPolicy
 from local_flex.io import atomic_write_bytes
 from local_flex.optim.problem import DEFAULT_SOLVER
-from local_flex.optim.solve import COST_KEYS, solve_days
+from local_flex.optim.solve import solve_days
 from local_flex.scenario.params import SystemParams
 from local_flex.system import compile_system, params_fingerprint
 
@@ -48,7 +48,15 @@ REPLAY_TOLERANCE_KWH = 1e-4
 REPLAY_TOLERANCE_REL = 1e-4
 FORMAT_VERSION = 1
 # Modules whose source determines the demonstrations (part of the cache key).
-_CODE_MODULES = ("physics", "system", "envs", "optim", "evaluation/policies.py", "training/demonstrations.py")
+_CODE_MODULES = (
+    "physics",
+    "system",
+    "network",
+    "envs",
+    "optim",
+    "evaluation/policies.py",
+    "training/demonstrations.py",
+)
 
 
 def decision_policy(days: TensorDictBase, params: SystemParams) -> DecisionPolicy:
@@ -74,14 +82,14 @@ def _rollout_days(env: FlexEnv, policy, record: bool) -> tuple[TensorDict, list[
     return infos, acted
 
 
-def _day_totals(infos: list[TensorDict], day_ahead: bool) -> dict[str, torch.Tensor]:
+def _day_totals(model, infos: list[TensorDict], day_ahead: bool) -> dict[str, torch.Tensor]:
     if day_ahead:
         system, homes = infos[0].get(("next", "info")), infos[0].get(("next", "agents", "info"))
     else:
         system = torch.stack([x.get(("next", "info")) for x in infos], -1)
         homes = torch.stack([x.get(("next", "agents", "info")) for x in infos], -1)
-    out = {k: system.get(k).sum(-1) for k in COST_KEYS if k != "total_gbp"}
-    out["total_gbp"] = out["grid_gbp"] + out["distribution_gbp"] + out["storage_gbp"]
+    out = {k: system.get(k).sum(-1) for k in model.system_cost_keys}
+    out["total_gbp"] = model.total(out)
     out["decisions"] = homes  # [D, n, T]
     return out
 
@@ -116,7 +124,7 @@ def replay(
         - ``"day_ahead"``: ``("agents", "action")`` the plan ``[days, n, T, A]`` (exactly the hourly actions),
           ``("agents", "observation", k)`` ``[days, n, ...]``, ``"state"`` ``[days, S]``, ``reward`` ``[days, 1]``
           and the decisions ``[days, n, T]``;
-        - each with the replayed day costs ``COST_KEYS`` ``[days]``.
+        - each with the replayed day costs (``SystemModel.cost_keys``) ``[days]``.
     """
     for mode in modes:
         if mode not in MODES:
@@ -126,7 +134,7 @@ def replay(
     env = FlexEnv(scenario, params, mode="hourly", observation=observation, dtype=dtype)
     infos, acted = _rollout_days(env, policy, record=True)
     hourly_acted = torch.stack(acted, 1)  # [D, T]
-    totals = _day_totals(infos, day_ahead=False)
+    totals = _day_totals(env.model, infos, day_ahead=False)
     out: dict[str, TensorDict] = {}
     hourly = TensorDict(
         {
@@ -138,7 +146,7 @@ def replay(
     )
     plan = hourly.get(("agents", "action")).transpose(1, 2).contiguous()  # [D, n, T, A]
     if "hourly" in modes:
-        out["hourly"] = _with_totals(hourly, totals, n_days)
+        out["hourly"] = _with_totals(env.model, hourly, totals, n_days)
     if "day_ahead" in modes:
         env_da = FlexEnv(scenario, params, mode="day_ahead", observation=day_ahead_observation, dtype=dtype)
         plan_policy = PlanPolicy(plan, "day_ahead")
@@ -151,12 +159,12 @@ def replay(
             },
             batch_size=(n_days,),
         )
-        out["day_ahead"] = _with_totals(da, _day_totals(infos_da, day_ahead=True), n_days)
+        out["day_ahead"] = _with_totals(env.model, da, _day_totals(env.model, infos_da, day_ahead=True), n_days)
     return TensorDict(out, batch_size=(n_days,))
 
 
-def _with_totals(td: TensorDict, totals: dict, n_days: int) -> TensorDict:
-    costs = {k: totals[k] for k in COST_KEYS}
+def _with_totals(model, td: TensorDict, totals: dict, n_days: int) -> TensorDict:
+    costs = {k: totals[k] for k in model.cost_keys}
     td_day = TensorDict(costs, batch_size=(n_days,))
     td_day["decisions"] = totals["decisions"]
     td_day["steps"] = td
@@ -204,7 +212,7 @@ def build_demonstrations(
         **solve_kwargs: options of :func:`~local_flex.optim.solve.solve_days`.
 
     Returns:
-        :func:`replay`'s TensorDict plus ``"optimum"`` (the optimum's day costs ``COST_KEYS`` and its decisions
+        :func:`replay`'s TensorDict plus ``"optimum"`` (the optimum's day costs ``cost_keys`` and its decisions
         ``("decisions", k)`` ``[days, n, T]``) and ``"replay_error"`` (see :func:`replay_errors`).
     """
     days = solve_days(scenario, params, **solve_kwargs)
@@ -218,7 +226,7 @@ def build_demonstrations(
             logger.warning("replaying the optimum: %s up to %.3g (tolerance %g)", name, float(value.max()), limit)
     n_days = int(scenario.batch_size[0])
     out = replayed.apply(lambda x: x.to(dtype) if x.is_floating_point() else x)
-    optimum = TensorDict({k: days.get(k) for k in COST_KEYS}, batch_size=(n_days,))
+    optimum = TensorDict({k: days.get(k) for k in compile_system(params).cost_keys}, batch_size=(n_days,))
     optimum["decisions"] = days.get(("trajectory", "homes")).exclude("heat_conflict")
     out["optimum"] = optimum
     out["replay_error"] = TensorDict(errors, batch_size=(n_days,))

@@ -48,14 +48,15 @@ def test_substation_costs_hand_case_with_losses_and_negative_price():
 
     p = torch.tensor([[3.0, -1.0]], dtype=F64)
     coupling = SubstationCoupling(GridParams(c_distribution_gbp_per_kwh=0.01, eps_grid_per_kwh=0.001))
-    system, homes = coupling.step(p, torch.tensor([[0.2, 0.01, 0.21]], dtype=F64))
+    system, homes, outputs = coupling.step(p, torch.tensor([[0.2, 0.01, 0.21]], dtype=F64))
+    assert outputs == {}
     g = 2.0
     assert float(system["grid_gbp"]) == pytest.approx(0.21 * (g + 0.001 * g * g))
     assert float(system["bill_gbp"]) == pytest.approx(0.2 * (g + 0.001 * g * g))
     assert float(system["emissions_gbp"]) == pytest.approx(0.01 * (g + 0.001 * g * g))
     assert float(system["distribution_gbp"]) == pytest.approx(0.01)
     assert homes["distribution_gbp"][0].tolist() == pytest.approx([0.0, 0.01])
-    negative, _ = coupling.step(p, torch.tensor([[-0.3, 0.01, -0.29]], dtype=F64))
+    negative, _, _ = coupling.step(p, torch.tensor([[-0.3, 0.01, -0.29]], dtype=F64))
     assert float(negative["grid_gbp"]) == pytest.approx(-0.29 * g)  # no loss term at C_g < 0: stays convex
     assert float(negative["bill_gbp"] + negative["emissions_gbp"]) == pytest.approx(float(negative["grid_gbp"]))
     throughput = torch.tensor([[2.0, 1.0]], dtype=F64)
