@@ -14,6 +14,7 @@ import torch
 from tensordict import TensorDictBase
 
 from local_flex.evaluation.rollout import COST_KEYS
+from local_flex.system.couplings import FeederCoupling
 
 MONTH_DAYS = 365.0 / 12.0
 # Report names of the cost terms: the grid term split into the energy bill and emissions.
@@ -23,6 +24,17 @@ BREAKDOWN = {
     "battery_depreciation": "storage_gbp",
     "distribution": "distribution_gbp",
 }
+NETWORK_BREAKDOWN = {"network": "network_gbp"}
+"""The feeder's term of the breakdown (systems with an LV feeder only)."""
+NETWORK_METRICS = {
+    "under_voltage_home_h": "sum",
+    "over_voltage_home_h": "sum",
+    "v_min_pu": "min",
+    "v_max_pu": "max",
+    "transformer_overload_h": "sum",
+    "transformer_loading_max_pu": "max",
+}
+"""The feeder's day metrics (:attr:`FeederCoupling.metric_keys`) and how the days combine."""
 
 
 @dataclass(frozen=True)
@@ -39,6 +51,9 @@ class CostSummary:
         day_total_gbp: the total cost of each day.
         day_comfort_kh: the comfort violation of each day [K h].
         dates: each day's date (YYYYMMDD; 0 where unknown).
+        network: with an LV feeder, its metrics over the days (:data:`NETWORK_METRICS`: under- and over-voltage
+            home-hours, the lowest and highest voltage at a home [pu], hours of transformer loading above 100 %, the
+            highest loading [pu]); ``None`` without a feeder.
     """
 
     n_homes: int
@@ -49,13 +64,19 @@ class CostSummary:
     day_total_gbp: tuple[float, ...] = ()
     day_comfort_kh: tuple[float, ...] = ()
     dates: tuple[int, ...] = ()
+    network: dict[str, float] | None = None
 
     @classmethod
     def from_days(cls, days: TensorDictBase, n_homes: int, dates=None) -> CostSummary:
         """From the per-day output of :func:`~local_flex.evaluation.rollout.run_policy` (or the optimiser);
         ``dates``: the days' ``date`` values (default: none known)."""
-        terms = {k: float(days.get(k).double().sum()) for k in COST_KEYS}
         keys = days.keys()
+        network_terms = FeederCoupling.system_terms if "network_gbp" in keys else ()
+        terms = {k: float(days.get(k).double().sum()) for k in (*COST_KEYS, *network_terms)}
+        network = None
+        if network_terms:
+            combine = {"sum": torch.sum, "min": torch.amin, "max": torch.amax}
+            network = {k: float(combine[how](days.get(k).double())) for k, how in NETWORK_METRICS.items()}
         conflicts = int(days.get("heat_conflicts").sum()) if "heat_conflicts" in keys else 0
         n_days = int(days.batch_size[0])
         comfort = days.get("comfort_violation_kh").double() if "comfort_violation_kh" in keys else None
@@ -69,6 +90,7 @@ class CostSummary:
             day_total_gbp=tuple(days.get("total_gbp").double().tolist()),
             day_comfort_kh=tuple(comfort.tolist()),
             dates=tuple(int(d) for d in dates) if dates is not None else (0,) * n_days,
+            network=network,
         )
 
     def per_home_month(self, key: str = "total_gbp") -> float:
@@ -94,12 +116,15 @@ class CostSummary:
         )
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out = {
             "total_gbp": self.terms_gbp,
             "gbp_per_home_month": {k: self.per_home_month(k) for k in self.terms_gbp},
             "heat_conflicts": self.heat_conflicts,
             "comfort_violation_kh_per_home_month": self.comfort_kh_per_home_month,
         }
+        if self.network is not None:
+            out["network"] = dict(self.network)
+        return out
 
 
 def savings_per_home_month(baseline: CostSummary, method: CostSummary, key: str = "total_gbp") -> float:
@@ -151,8 +176,22 @@ class EvaluationReport:
         reference = reference or self.baseline
         of = of or self.method
         out = {"total": savings_per_home_month(reference, of)}
-        out.update({name: savings_per_home_month(reference, of, key) for name, key in BREAKDOWN.items()})
+        out.update({name: savings_per_home_month(reference, of, key) for name, key in self.breakdown.items()})
         return out
+
+    @property
+    def breakdown(self) -> dict[str, str]:
+        """The report's cost terms by name: :data:`BREAKDOWN`, and the network's with a feeder."""
+        return {**BREAKDOWN, **NETWORK_BREAKDOWN} if self.method.network is not None else BREAKDOWN
+
+    def under_voltage_cut_pct(self, reference: CostSummary | None = None, of: CostSummary | None = None):
+        """Under-voltage home-hours of ``of`` (default: the method) fewer than ``reference``'s (default: the
+        inflexible baseline), in % of the reference's; ``None`` without a feeder or without under-voltage."""
+        reference, of = reference or self.baseline, of or self.method
+        if reference.network is None or of.network is None or reference.network["under_voltage_home_h"] <= 0:
+            return None
+        base = reference.network["under_voltage_home_h"]
+        return 100.0 * (base - of.network["under_voltage_home_h"]) / base
 
     def percent_of_baseline(self, reference: CostSummary | None = None, of: CostSummary | None = None) -> float:
         reference = reference or self.baseline
@@ -216,6 +255,9 @@ class EvaluationReport:
             out["fraction_of_optimum_vs_comfort_matched"] = self.fraction_of_optimum(self.comfort_matched)
             out["comfort_violation_kh_per_home_month"]["optimum"] = self.optimum.comfort_kh_per_home_month
             out["by_month"] = self.by_month()
+        if self.method.network is not None:
+            out["network"] = {label: summary.network for label, summary in self._summaries()}
+            out["under_voltage_cut_pct_vs_inflexible"] = self.under_voltage_cut_pct()
         if self.forecast_informed is not None:
             out["costs"]["forecast_informed"] = self.forecast_informed.to_dict()
             out["forecast_informed_savings_gbp_per_home_month"] = self.savings(of=self.forecast_informed)
@@ -229,26 +271,23 @@ class EvaluationReport:
         """A human-readable table: costs and savings per home per month in the run's currency, the comfort
         violation in K h per home per month; one row per policy (the method's row is left out where it is a
         baseline)."""
-        rows = []
-        if self.method is not self.comfort_matched and self.method is not self.baseline:
-            rows.append((self.name, self.method))
-        rows += [("baseline: inflexible", self.baseline), ("baseline: comfort-matched", self.comfort_matched)]
-        if self.forecast_informed is not None:
-            rows.append(("optimum on the forecast", self.forecast_informed))
-        if self.optimum is not None:
-            rows.append(("optimum (perfect information)", self.optimum))
+        rows = [(label, summary) for label, summary in self._summaries(labels=_TABLE_LABELS)]
+        if self.method is self.comfort_matched or self.method is self.baseline:
+            rows = rows[1:]
+        else:
+            rows[0] = (self.name, self.method)
+        network = self.method.network is not None
         cur = self.currency
         unit = f"[{cur}/home/month]"
         width = max(30, max(len(label) for label, _ in rows) + 1)
-        head = ["cost", "bill", "emiss.", "battery", "distr.", "saving"]
+        head = ["cost", "bill", "emiss.", "battery", "distr."] + (["network"] if network else []) + ["saving"]
+        keys = ("total_gbp", "bill_gbp", "emissions_gbp", "storage_gbp", "distribution_gbp")
+        keys += ("network_gbp",) if network else ()
         lines = [f"{unit:<{width}s}" + "".join(f"{h:>9s}" for h in head) + f"{'comfort [K h/home/month]':>26s}"]
         if self.optimum is not None:
             lines[0] += f"{'of optimum':>12s}"
         for label, summary in rows:
-            values = [
-                summary.per_home_month(k)
-                for k in ("total_gbp", "bill_gbp", "emissions_gbp", "storage_gbp", "distribution_gbp")
-            ]
+            values = [summary.per_home_month(k) for k in keys]
             values.append(savings_per_home_month(self.baseline, summary))
             line = f"{label:<{width}s}" + "".join(f"{v:9.2f}" for v in values)
             line += f"{summary.comfort_kh_per_home_month:26.2f}"
@@ -263,4 +302,40 @@ class EvaluationReport:
         fraction = self.fraction_of_optimum()
         if fraction is not None:
             lines.append(f"fraction of the optimum's savings: {100 * fraction:.1f} %")
+        if network:
+            lines += self._network_table(rows, width)
         return "\n".join(lines)
+
+    def _summaries(self, labels: dict[str, str] | None = None) -> list[tuple[str, CostSummary]]:
+        """``(label, summary)`` of the method, both baselines and the references that are given, in that order."""
+        labels = labels or {}
+        out = [("method", self.method), ("baseline_inflexible", self.baseline)]
+        out.append(("baseline_comfort_matched", self.comfort_matched))
+        if self.forecast_informed is not None:
+            out.append(("forecast_informed", self.forecast_informed))
+        if self.optimum is not None:
+            out.append(("optimum", self.optimum))
+        return [(labels.get(label, label), summary) for label, summary in out]
+
+    def _network_table(self, rows: list[tuple[str, CostSummary]], width: int) -> list[str]:
+        """The feeder's block of :meth:`table`: violations over the evaluation days, one row per policy."""
+        head = ["under-V", "over-V", "V min", "V max", "trafo>1"]
+        lines = [
+            f"{'[LV feeder, all days]':<{width}s}" + "".join(f"{h:>9s}" for h in head) + f"{'under-V cut':>13s}",
+            f"{'':<{width}s}" + "".join(f"{u:>9s}" for u in ("[home-h]", "[home-h]", "[pu]", "[pu]", "[h]")),
+        ]
+        for label, summary in rows:
+            m = summary.network
+            line = f"{label:<{width}s}{m['under_voltage_home_h']:9.0f}{m['over_voltage_home_h']:9.0f}"
+            line += f"{m['v_min_pu']:9.3f}{m['v_max_pu']:9.3f}{m['transformer_overload_h']:9.0f}"
+            cut = self.under_voltage_cut_pct(of=summary)
+            lines.append(line + (f"{cut:12.1f}%" if cut is not None else f"{'-':>13s}"))
+        return lines
+
+
+_TABLE_LABELS = {
+    "baseline_inflexible": "baseline: inflexible",
+    "baseline_comfort_matched": "baseline: comfort-matched",
+    "forecast_informed": "optimum on the forecast",
+    "optimum": "optimum (perfect information)",
+}
