@@ -12,8 +12,13 @@ not depend on the fleet.
   current step and is zero-padded past the end of the day; in day-ahead mode it is the whole day.
 - ``local``: per-home scalars, ``[B, n, k]``.
 - ``state``: the mean over homes of both, flattened, ``[B, C * H + k]`` (its size does not grow with ``n``; the
-  public channels are the same for every home, so their mean is the series itself); optionally ``state_full``,
-  the concatenation of every home's observation ``[B, n * (C * H + k)]``.
+  public channels are the same for every home, so their mean is the series itself); with an LV feeder also the
+  feeder's state over the horizon (:data:`FEEDER_STATE`, ``+ H``: for the mixer and the critic in training, never a
+  home's observation); optionally ``state_full``, the concatenation of every home's observation
+  ``[B, n * (C * H + k)]``.
+
+With an LV feeder a home may also observe, in hourly mode, the voltage its own meter measured at its connection
+point over the last step (the local feature ``voltage``): a local measurement, no other home's data.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ _CARBON_SCALE = 250.0  # g/kWh
 _TEMPERATURE_SCALE = 10.0  # K
 _POWER_SCALE = 1.0  # kW (energies per step are divided by dt_h first)
 _DRIVING_SCALE = 5.0  # kW
+_VOLTAGE_SCALE = 0.06  # pu: (v - 1) / 0.06 is -1 at the GB lower limit of 0.94 pu
 
 
 # Every series is read from what the homes are told (DayTables.observed: the forecast, or the day itself).
@@ -67,8 +73,14 @@ FORECAST_FEATURES: dict[str, tuple[bool, Callable[[DayTables, float], torch.Tens
 
 SYSTEM_HOURLY_FEATURES = ("grid_cost_position", "time_of_day")
 """Hourly features of every home that no device owns."""
+NETWORK_HOURLY_FEATURES = ("voltage",)
+"""Hourly features of the LV feeder: the voltage the home's meter measured over the last step, ``(v - 1) / 0.06``
+(before the first step: with every home at its base import); 0 without a feeder."""
 _DEVICE_HOURLY = {name: dev for dev in DEVICE_TYPES for name in dev.hourly_features(1.0)}
-HOURLY_LOCAL_FEATURES = SYSTEM_HOURLY_FEATURES + tuple(_DEVICE_HOURLY)
+HOURLY_LOCAL_FEATURES = SYSTEM_HOURLY_FEATURES + tuple(_DEVICE_HOURLY) + NETWORK_HOURLY_FEATURES
+FEEDER_STATE = "feeder_v_min_base"
+"""The feeder's part of ``state``: over the horizon, the lowest voltage at any home with every home at its base
+import (fixed demand minus PV), ``(v - 1) / 0.06``: when the feeder is stressed before any flexible decision."""
 
 # Day-ahead local scalars: name -> (owning device or None, function of the tables giving [days, n]).
 _DAY_SERIES = {
@@ -188,6 +200,12 @@ class ObservationBuilder:
             self._hourly.update(dev.hourly_features(dt_h))
         if mode == "day_ahead":
             self._day_local = torch.stack([self._day_feature(n) for n in self.local_names], dim=-1)  # [D, n, k]
+        self._feeder_windows = None
+        if tables.model.feeder is not None:
+            base = tables.home_channel("fixed_kwh") - tables.home_channel("pv_kwh")  # [D, n, T]
+            v_min = tables.model.feeder.flow(base.transpose(-1, -2)).v_pu.amin(-1)  # [D, T]
+            x = torch.cat([(v_min - 1.0) / _VOLTAGE_SCALE, torch.zeros_like(v_min[:, :pad])], dim=-1)
+            self._feeder_windows = x.unfold(-1, self.horizon, 1)[:, : n_steps + 1].flatten(0, 1).contiguous()
 
     def _day_feature(self, name: str) -> torch.Tensor:
         """A day-ahead local feature ``[days, n]`` (zeros for a device no home has)."""
@@ -211,7 +229,8 @@ class ObservationBuilder:
 
     @property
     def state_size(self) -> int:
-        return self.n_forecast * self.horizon + self.n_local
+        feeder = self.horizon if self._feeder_windows is not None else 0
+        return self.n_forecast * self.horizon + self.n_local + feeder
 
     def _forecast(self, day: torch.Tensor, step: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Forecast windows ``[B, n, C, H]`` starting at ``step`` of the days ``day`` (both ``[B]``), and their
@@ -233,11 +252,10 @@ class ObservationBuilder:
     def observe(self, day: torch.Tensor, step: torch.Tensor, local: torch.Tensor) -> dict[str, torch.Tensor]:
         """Observation, global state (and full state) for the slots' days at ``step`` with ``local`` scalars."""
         forecast, forecast_mean = self._forecast(day, step)
-        out = {
-            "forecast": forecast,
-            "local": local,
-            "state": torch.cat([forecast_mean.flatten(1), local.mean(1)], dim=-1),
-        }
+        state = [forecast_mean.flatten(1), local.mean(1)]
+        if self._feeder_windows is not None:
+            state.append(self._feeder_windows.index_select(0, day * (self.tables.n_steps + 1) + step))
+        out = {"forecast": forecast, "local": local, "state": torch.cat(state, dim=-1)}
         if self.config.full_state:
             out["state_full"] = torch.cat([forecast.flatten(2), local], dim=-1).flatten(1)
         return out
@@ -259,7 +277,9 @@ class ObservationBuilder:
                 return (step.to(dtype) / self.tables.n_steps).unsqueeze(-1).expand(b, n)
             if name in self._hourly:
                 return self._hourly[name](state, windows, c)
-            return torch.zeros(b, n, dtype=dtype, device=device)  # a device no home of the fleet has
+            if name == "voltage" and "voltage_pu" in state:
+                return (state["voltage_pu"] - 1.0) / _VOLTAGE_SCALE
+            return torch.zeros(b, n, dtype=dtype, device=device)  # a device (or a feeder) the fleet does not have
 
         return torch.stack([feature(name) for name in self.local_names], dim=-1)
 
