@@ -28,9 +28,9 @@ from local_flex.evaluation.evaluate import dates_of, evaluate_policy, forecast_i
 from local_flex.execution import HomeController
 from local_flex.scenario import schema
 from local_flex.scenario.forecasts import ForecastConfig
-from local_flex.scenario.sources import load_dataset
 from local_flex.system import compile_system
 from local_flex.training import runs
+from local_flex.training.setup import job_dataset, save_network
 
 log = logging.getLogger(__name__)
 JOB = "evaluate"
@@ -56,9 +56,10 @@ def task(s: Settings, context: runs.JobContext) -> dict:
         # What the actor was trained to read (fields of older actor files that no longer exist are dropped).
         trained = {k: v for k, v in dict(controller.spec.information).items() if k in FORECAST_FIELDS}
         forecast = dataclasses.replace(forecast, **trained)
-    dataset = load_dataset(s.data, s.system, s.n_homes, s.seed, forecast, dtype=s.dtype)
+    dataset = job_dataset(s, forecast=forecast, dtype=s.dtype)
     context.locate(dataset.params.n_homes, s.name or ("policy" if controller is not None else "baselines"))
     run = context.open()
+    save_network(run.path, dataset.params)
     params, days = dataset.params, dataset.evaluation
     inflexible, comfort = baseline_summaries(days, params, dtype=s.dtype, device=s.device)
     optimum = optimum_summary(days, params) if s.optimum else None

@@ -52,6 +52,7 @@ from local_flex.training.setup import (
     information_label,
     job_dataset,
     method_label,
+    save_network,
     transitions,
 )
 
@@ -107,6 +108,7 @@ def task(s: Settings, context: runs.JobContext) -> dict:
     if context.resume is not None:  # a checkpoint of another fleet or setting is refused before any work
         check_signature(context.resume.state, signature, context.resume.checkpoint)
     run = context.open()
+    save_network(run.path, params)
 
     # Environment: random training days; reward as savings per home against the comfort-matched baseline.
     baseline = baseline_rewards(train_days, params, s.mode) if algo.reward == "savings" else None

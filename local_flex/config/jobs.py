@@ -15,6 +15,7 @@ from omegaconf import OmegaConf
 
 from local_flex.config.schema import keys_help, structured
 from local_flex.envs.observations import ObservationConfig
+from local_flex.network.config import NetworkConfig
 from local_flex.scenario.forecasts import ForecastConfig
 from local_flex.scenario.params import SystemParams
 from local_flex.scenario.sources import DataConfig
@@ -29,7 +30,7 @@ from local_flex.training.config import (
     ValidationConfig,
 )
 
-System = structured(SystemParams, exclude=("n_homes",))
+System = structured(SystemParams, exclude=("n_homes", "network"))
 Data = structured(DataConfig)
 Forecast = structured(ForecastConfig)
 Output = structured(OutputConfig)
@@ -45,6 +46,7 @@ class CommonJob:
         seed: seed of the generated homes, the day selection, noisy forecasts and the learners.
         device: ``cpu`` or ``cuda`` (``cuda:k``).
         system: the residential system's parameters (docs/model.md), per home where it makes sense.
+        network: the LV feeder under the homes (docs/network.md); off by default.
         data: where the days come from.
         forecast: what the homes are told before each day.
         output: the run folder.
@@ -55,6 +57,7 @@ class CommonJob:
     seed: Any = 0
     device: Any = "cpu"
     system: Any = field(default_factory=System)
+    network: Any = field(default_factory=structured(NetworkConfig))
     data: Any = field(default_factory=Data)
     forecast: Any = field(default_factory=Forecast)
     output: Any = field(default_factory=Output)

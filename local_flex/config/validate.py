@@ -22,9 +22,10 @@ from local_flex.config.jobs import JOBS
 from local_flex.config.schema import plain
 from local_flex.envs.flex_env import MODES
 from local_flex.envs.observations import ObservationConfig
+from local_flex.network.config import NetworkConfig
 from local_flex.scenario.forecasts import ForecastConfig
 from local_flex.scenario.params import SystemParams
-from local_flex.scenario.sources import DataConfig
+from local_flex.scenario.sources import DEFAULT_N_HOMES, DataConfig
 from local_flex.tabular.learn import QLearningConfig
 from local_flex.training.builders import AlgoConfig, ModelConfig, OptimConfig
 from local_flex.training.config import (
@@ -169,6 +170,23 @@ def _system(cfg: DictConfig) -> dict:
     return system
 
 
+def _network(cfg: DictConfig, data: DataConfig) -> NetworkConfig:
+    """The ``network`` group; when on, its feeder loaded and (where the fleet size is known before the data is
+    read) the homes placed, so that a feeder file that does not load, a bus that does not exist or more homes than
+    buses stop here, before any folder or work."""
+    network = build(NetworkConfig, cfg.network, "network")
+    if not network.enabled:
+        return network
+    try:
+        feeder = network.load()
+        n_homes = cfg.n_homes if cfg.n_homes is not None else (None if data.kind == "csv" else DEFAULT_N_HOMES)
+        if n_homes is not None:
+            network.place(feeder, n_homes)
+    except ValueError as err:
+        raise ConfigError(str(err).splitlines()[0]) from None
+    return network
+
+
 def _device(value) -> str:
     if not isinstance(value, str) or not (value == "cpu" or value.startswith("cuda")):
         raise ConfigError(f"device = {value!r}: must be 'cpu' or 'cuda' (or 'cuda:<k>')")
@@ -191,7 +209,12 @@ def _seed(value) -> int:
 
 @dataclass(frozen=True)
 class Settings:
-    """A job's validated settings: the typed groups (and the merged config they came from)."""
+    """A job's validated settings: the typed groups (and the merged config they came from).
+
+    ``system`` is the ``system`` group as a plain dict for :func:`~local_flex.scenario.sources.load_dataset`, with
+    the ``network`` group's :class:`NetworkConfig` under ``"network"`` when it is on (it becomes
+    ``SystemParams.network``: every part of the system sees the feeder); ``network`` is that group, on or off.
+    """
 
     job: str
     cfg: DictConfig
@@ -214,6 +237,10 @@ def check(cfg: DictConfig | Mapping, job: str) -> Settings:
     groups: dict[str, Any] = {"seed": _seed(cfg.seed), "device": _device(cfg.device), "n_homes": cfg.n_homes}
     system = _system(cfg)
     data = build(DataConfig, cfg.data, "data")
+    network = _network(cfg, data)
+    groups["network"] = network
+    if network.enabled:
+        system["network"] = network
     forecast = build(ForecastConfig, cfg.forecast, "forecast")
     output = build(OutputConfig, cfg.output, "output")
     if not isinstance(cfg.results_file, str) or not cfg.results_file or "/" in cfg.results_file:
@@ -246,6 +273,11 @@ def check(cfg: DictConfig | Mapping, job: str) -> Settings:
     elif job == "qlearning":
         values = {**OmegaConf.to_container(cfg.qlearning, resolve=True), "method": cfg.method}
         groups["qlearning"] = build(QLearningConfig, values, "qlearning")
+        if network.enabled and cfg.method == "omq":
+            raise ConfigError(
+                "method = 'omq': its marginal rewards do not model the LV feeder; with network.enabled "
+                "use method=iql or oiq"
+            )
         for name in ("days_per_iteration", "iterations", "optimum_days", "optimum_home_days", "min_days", "eval_every"):
             value = cfg[name]
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:

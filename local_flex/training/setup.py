@@ -17,18 +17,44 @@ from torchrl.envs import EnvBase
 from local_flex.envs.observations import ObservationConfig
 from local_flex.evaluation import BaselinePolicy, CostSummary, EvaluationReport, baseline_summaries, run_policy
 from local_flex.evaluation.evaluate import evaluate_policy, forecast_informed_summary, optimum_summary
+from local_flex.io import atomic_write_json
 from local_flex.scenario import schema
 from local_flex.scenario.forecasts import ForecastConfig
 from local_flex.scenario.params import SystemParams
 from local_flex.scenario.selection import scenario_dates, stratified_days
 from local_flex.scenario.sources import Dataset, load_dataset
+from local_flex.system import compile_system
 
 log = logging.getLogger(__name__)
 
 
-def job_dataset(settings, *, dtype: torch.dtype = torch.float32) -> Dataset:
-    """The days of a job's validated settings (``data``, ``system``, ``n_homes``, ``seed``, ``forecast``), split."""
-    return load_dataset(settings.data, settings.system, settings.n_homes, settings.seed, settings.forecast, dtype=dtype)
+PLACEMENT_FILE = "placement.json"
+"""Where a run with an LV feeder records the feeder, where every home connects and the prices."""
+
+
+def job_dataset(settings, *, forecast: ForecastConfig | None = None, dtype: torch.dtype = torch.float32) -> Dataset:
+    """The days of a job's validated settings (``data``, ``system``, ``n_homes``, ``seed``, ``forecast``, or the
+    given ``forecast``), split.
+
+    With an LV feeder the system is compiled here (the feeder loaded, the homes placed on its buses), so that a bus
+    that does not exist or more homes than buses (a fleet size read from the data) stops the job before any folder
+    or work, with one line naming ``network.<key>``.
+    """
+    forecast = settings.forecast if forecast is None else forecast
+    dataset = load_dataset(settings.data, settings.system, settings.n_homes, settings.seed, forecast, dtype=dtype)
+    if dataset.params.network is not None:
+        compile_system(dataset.params)
+    return dataset
+
+
+def save_network(folder: str | Path, params: SystemParams) -> Path | None:
+    """Record the LV feeder of a run in its folder (:data:`PLACEMENT_FILE`: the feeder, the home -> bus mapping
+    (:meth:`~local_flex.network.Placement.to_dict`, reload it with ``network.bus_ids``), the prices); nothing
+    without a feeder. Returns the file's path (``None`` without a feeder)."""
+    feeder = compile_system(params).feeder
+    if feeder is None:
+        return None
+    return atomic_write_json(Path(folder) / PLACEMENT_FILE, feeder.describe())
 
 
 def method_label(algo, replay) -> str:
@@ -69,8 +95,6 @@ def actor_spec(env, model, forecast: ForecastConfig):
 
 def checkpoint_signature(params: SystemParams, settings) -> dict:
     """What a checkpoint must agree on with the run that loads it (fleet, mode, devices, networks, loss)."""
-    from local_flex.system import compile_system
-
     model, obs = settings.model, settings.observation
     return {
         "n_homes": params.n_homes,
@@ -129,8 +153,7 @@ def baseline_rewards(scenario: TensorDictBase, params: SystemParams, mode: str, 
     )
     if mode == "day_ahead":
         return -days.get("total_gbp")
-    traj = days.get("trajectory")
-    return -(traj.get("grid_gbp") + traj.get("distribution_gbp") + traj.get("storage_gbp"))
+    return -compile_system(params).total(days.get("trajectory"))
 
 
 def transitions(env: EnvBase, policy, n_steps: int) -> TensorDictBase:
