@@ -178,3 +178,43 @@ def _save(fig, path: Path) -> Path:
     plt.close(fig)
     tmp.replace(path)
     return path
+
+
+def voltage_profile(
+    distance_km,
+    profiles: dict[str, np.ndarray],
+    band_pu: tuple[float, float],
+    path: Path,
+    title: str | None = None,
+) -> Path:
+    """The voltage at every home against its cable distance from the transformer, one curve per policy, at one
+    step (e.g. the worst hour of the inflexible baseline); the statutory band dashed.
+
+    Args:
+        distance_km: each home's cable distance from the transformer ``[n]`` [km] (``Feeder.distance_km`` at its
+            bus).
+        profiles: policy name -> voltage at each home ``[n]`` [pu] at that step.
+        band_pu: the voltage band ``(v_min, v_max)`` [pu].
+        path: where to write the PNG.
+        title: the figure's title (e.g. the date and hour).
+
+    Raises:
+        ValueError: a profile that does not have one voltage per home (naming it).
+    """
+    distance = np.asarray(distance_km, dtype=np.float64)
+    order = np.argsort(distance, kind="stable")
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for name, v in profiles.items():
+        v = np.asarray(v, dtype=np.float64)
+        if v.shape != distance.shape:
+            raise ValueError(f"voltage profile {name!r} has shape {v.shape}, the homes' distances {distance.shape}")
+        ax.plot(distance[order], v[order], marker="o", ms=3, lw=1, label=f"{name} (min {v.min():.3f} pu)")
+    for limit in band_pu:
+        ax.axhline(limit, color="k", ls="--", lw=0.8)
+    ax.set_xlabel("cable distance of the home from the transformer [km]")
+    ax.set_ylabel("voltage at the home's connection point [pu]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title)
+    return _save(fig, path)

@@ -124,8 +124,8 @@ class NetworkConfig:
                 feeder, n_homes, seed=self.placement_seed, bus_ids=self.bus_ids, allow_free_buses=self.allow_free_buses
             )
         except NetworkError as err:
-            key = "bus_ids" if self.bus_ids is not None else "feeder"
-            raise ValueError(f"network.{key} = {getattr(self, key)!r}: {_line(err)}") from None
+            key, value = ("bus_ids", list(self.bus_ids)) if self.bus_ids is not None else ("feeder", self.feeder)
+            raise ValueError(f"network.{key} = {value!r}: {_line(err)}") from None
 
 
 def source_digest(source: str) -> str:
