@@ -13,12 +13,13 @@ not depend on the fleet.
 - ``local``: per-home scalars, ``[B, n, k]``.
 - ``state``: the mean over homes of both, flattened, ``[B, C * H + k]`` (its size does not grow with ``n``; the
   public channels are the same for every home, so their mean is the series itself); with an LV feeder also the
-  feeder's state over the horizon (:data:`FEEDER_STATE`, ``+ H``: for the mixer and the critic in training, never a
-  home's observation); optionally ``state_full``, the concatenation of every home's observation
-  ``[B, n * (C * H + k)]``.
+  feeder's state over the horizon (``+ H``: the lowest voltage at any home with every home at its base import, for
+  the mixer and the critic in training, never a home's observation); optionally ``state_full``, the concatenation
+  of every home's observation ``[B, n * (C * H + k)]``.
 
-With an LV feeder a home may also observe, in hourly mode, the voltage its own meter measured at its connection
-point over the last step (the local feature ``voltage``): a local measurement, no other home's data.
+With an LV feeder a home may also observe what its own meter measures (never another home's data): the voltage at
+its connection point over the last step (``voltage``, hourly) and how much its own voltage drops per kW it draws
+(``feeder_sensitivity``, both modes). Neither is observed by default.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ _TEMPERATURE_SCALE = 10.0  # K
 _POWER_SCALE = 1.0  # kW (energies per step are divided by dt_h first)
 _DRIVING_SCALE = 5.0  # kW
 _VOLTAGE_SCALE = 0.06  # pu: (v - 1) / 0.06 is -1 at the GB lower limit of 0.94 pu
+_SENSITIVITY_SCALE = 0.001  # pu^2/kW: the IEEE feeder's homes lie at 0.0003-0.0016
 
 
 # Every series is read from what the homes are told (DayTables.observed: the forecast, or the day itself).
@@ -73,14 +75,15 @@ FORECAST_FEATURES: dict[str, tuple[bool, Callable[[DayTables, float], torch.Tens
 
 SYSTEM_HOURLY_FEATURES = ("grid_cost_position", "time_of_day")
 """Hourly features of every home that no device owns."""
-NETWORK_HOURLY_FEATURES = ("voltage",)
-"""Hourly features of the LV feeder: the voltage the home's meter measured over the last step, ``(v - 1) / 0.06``
-(before the first step: with every home at its base import); 0 without a feeder."""
+NETWORK_DAY_FEATURES = ("feeder_sensitivity",)
+"""Local features of the LV feeder in both modes: how much the home's own squared voltage drops per kW of its own
+import (its connection's impedance to the transformer, which its meter measures), ``/ 0.001 pu^2/kW``; 0 without a
+feeder."""
+NETWORK_HOURLY_FEATURES = ("voltage", *NETWORK_DAY_FEATURES)
+"""Hourly features of the LV feeder: also the voltage the home's meter measured over the last step,
+``(v - 1) / 0.06`` (before the first step: with every home at its base import); 0 without a feeder."""
 _DEVICE_HOURLY = {name: dev for dev in DEVICE_TYPES for name in dev.hourly_features(1.0)}
 HOURLY_LOCAL_FEATURES = SYSTEM_HOURLY_FEATURES + tuple(_DEVICE_HOURLY) + NETWORK_HOURLY_FEATURES
-FEEDER_STATE = "feeder_v_min_base"
-"""The feeder's part of ``state``: over the horizon, the lowest voltage at any home with every home at its base
-import (fixed demand minus PV), ``(v - 1) / 0.06``: when the feeder is stressed before any flexible decision."""
 
 # Day-ahead local scalars: name -> (owning device or None, function of the tables giving [days, n]).
 _DAY_SERIES = {
@@ -93,6 +96,7 @@ _DEVICE_DAY = {name: dev for dev in DEVICE_TYPES for name in dev.day_features()}
 DAY_AHEAD_LOCAL_FEATURES = tuple(
     ["ev_capacity", "pv_peak", "has_heating", "demand_day", "driving_day", "pv_day"]
     + [n for n in _DEVICE_DAY if n not in ("ev_capacity", "has_heating")]
+    + list(NETWORK_DAY_FEATURES)
 )
 
 DEFAULT_HOURLY_LOCAL = ("time_of_day", "ev_energy", "ev_plugged_now", "t_mass", "flex_queue", "flex_due")
@@ -198,10 +202,17 @@ class ObservationBuilder:
         self._hourly = {}
         for dev in tables.model.devices:
             self._hourly.update(dev.hourly_features(dt_h))
+        feeder = tables.model.feeder
+        self._sensitivity = torch.zeros(tables.n_homes, dtype=tables.dtype, device=tables.device)
+        if feeder is not None:
+            own = torch.as_tensor(feeder.own_sensitivity_pu2_per_kw / _SENSITIVITY_SCALE)
+            self._sensitivity = own.to(device=tables.device, dtype=tables.dtype)
         if mode == "day_ahead":
             self._day_local = torch.stack([self._day_feature(n) for n in self.local_names], dim=-1)  # [D, n, k]
+        # The mixer's (and critic's) view of the feeder in training, never a home's observation: over the horizon,
+        # the lowest voltage at any home with every home at its base import, (v - 1) / 0.06.
         self._feeder_windows = None
-        if tables.model.feeder is not None:
+        if feeder is not None:
             base = tables.home_channel("fixed_kwh") - tables.home_channel("pv_kwh")  # [D, n, T]
             v_min = tables.model.feeder.flow(base.transpose(-1, -2)).v_pu.amin(-1)  # [D, T]
             x = torch.cat([(v_min - 1.0) / _VOLTAGE_SCALE, torch.zeros_like(v_min[:, :pad])], dim=-1)
@@ -210,6 +221,8 @@ class ObservationBuilder:
     def _day_feature(self, name: str) -> torch.Tensor:
         """A day-ahead local feature ``[days, n]`` (zeros for a device no home has)."""
         tables = self.tables
+        if name in NETWORK_DAY_FEATURES:
+            return self._sensitivity.expand(tables.n_days, -1)
         owner = _DAY_SERIES[name][0] if name in _DAY_SERIES else _DEVICE_DAY[name].name
         if owner is not None and not tables.model.has(owner):
             return torch.zeros(tables.n_days, tables.n_homes, dtype=tables.dtype, device=tables.device)
@@ -279,6 +292,8 @@ class ObservationBuilder:
                 return self._hourly[name](state, windows, c)
             if name == "voltage" and "voltage_pu" in state:
                 return (state["voltage_pu"] - 1.0) / _VOLTAGE_SCALE
+            if name == "feeder_sensitivity":
+                return self._sensitivity.expand(b, n)
             return torch.zeros(b, n, dtype=dtype, device=device)  # a device (or a feeder) the fleet does not have
 
         return torch.stack([feature(name) for name in self.local_names], dim=-1)

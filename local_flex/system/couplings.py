@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 
 from local_flex.network import NetworkModel, network_costs, network_metrics
@@ -169,6 +170,12 @@ class FeederCoupling:
         self.network = NetworkModel(self.feeder, self.placement, power_factor=config.power_factor)
         self.params = config.params
         self.dt_h = float(dt_h)
+        tree, homes = self.network.tree, np.arange(n_homes)
+        r_pu, x_pu = tree.common_path()
+        own = r_pu[tree.home_node, homes] + self.network.q_per_p * x_pu[tree.home_node, homes]
+        self.own_sensitivity_pu2_per_kw = 2.0 * own / self.feeder.s_base_kva
+        """How much each home's squared voltage drops per kW of its own import, ``[n]`` [pu^2/kW] (LinDistFlow's
+        diagonal: the resistance and reactance from the transformer to its connection point)."""
 
     def flow(self, p_net_kwh: torch.Tensor, **kwargs):
         """LinDistFlow of net imports ``[..., n]`` [kWh per step] (:meth:`NetworkModel.lindistflow`)."""
@@ -235,5 +242,5 @@ class FeederCoupling:
         from local_flex.network.cvx import lindistflow_cvx
 
         part = lindistflow_cvx(self.network, net, self.dt_h, self.params)
-        penalty = cp.Variable(name="network_gbp")
-        return [*part.constraints, penalty >= part.penalty_gbp], penalty, None
+        limits = cp.Variable(name="transformer_and_limit_gbp")
+        return [*part.constraints, limits >= part.transformer_gbp + part.limit_gbp], part.voltage_gbp + limits, None

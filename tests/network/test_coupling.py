@@ -145,6 +145,15 @@ def test_a_home_observes_only_its_own_meter_and_the_mixer_the_feeder(params, day
     base = env.tables.home_channel("fixed_kwh") - env.tables.home_channel("pv_kwh")
     v_min = compile_system(params).feeder.flow(base.transpose(-1, -2)).v_pu.amin(-1)  # [days, T]
     torch.testing.assert_close(out["state"][:, size : size + 23], ((v_min[:, 1:] - 1.0) / 0.06))
+    # how much a home's own voltage drops per kW it draws: LinDistFlow's own-home response (a finite difference)
+    feeder = load_feeder("kerber_dorf")
+    reference = NetworkModel(feeder, place_homes(feeder, N_HOMES, seed=3), power_factor=0.95)
+    drop = reference.lindistflow(torch.zeros(1, N_HOMES, dtype=F64)).v2_pu - reference.lindistflow(
+        torch.eye(N_HOMES, dtype=F64)
+    ).v2_pu  # [homes drawing 1 kW, homes]
+    ahead = FlexEnv(days, params, mode="day_ahead", observation=ObservationConfig(local=("feeder_sensitivity",)))
+    own = ahead.reset()["agents", "observation", "local"][..., 0]
+    torch.testing.assert_close(own, (drop.diagonal() / 0.001).expand(3, -1).float())
     # without the feature the observations are the network-free ones
     default_on = FlexEnv(days, params, mode="day_ahead", dtype=F64).reset()
     default_off = FlexEnv(days, SystemParams(n_homes=N_HOMES), mode="day_ahead", dtype=F64).reset()
