@@ -23,9 +23,9 @@ N_HOMES = 8
 NETWORK = NetworkConfig(enabled=True, feeder="kerber_dorf", placement_seed=3, v_min_pu=0.995, v_max_pu=1.004)
 
 
-def random_plans(n_days, n_homes, seed=0):
+def random_plans(n_days, n_homes, seed=0, n_steps=24):
     g = torch.Generator().manual_seed(seed)
-    plan = torch.rand(n_days, n_homes, 24, 3, generator=g, dtype=F64)
+    plan = torch.rand(n_days, n_homes, n_steps, 3, generator=g, dtype=F64)
     plan[..., 0] = 2 * plan[..., 0] - 1  # battery in [-1, 1]
     return plan
 
@@ -40,14 +40,17 @@ def days(params):
     return generate_scenario(params, n_days=3, seed=4)
 
 
-def test_env_steps_equal_the_network_model(params, days):
+@pytest.mark.parametrize("dt_h", [1.0, 0.5])
+def test_env_steps_equal_the_network_model(dt_h):
+    params = SystemParams(n_homes=N_HOMES, dt_h=dt_h, network=NETWORK)
+    days = generate_scenario(params, n_days=2, seed=4)
     feeder = load_feeder("kerber_dorf")
     reference = NetworkModel(feeder, place_homes(feeder, N_HOMES, seed=3), power_factor=0.95)
     env = FlexEnv(days, params, mode="hourly", dtype=F64)
-    plan = random_plans(3, N_HOMES)
+    plan = random_plans(2, N_HOMES, n_steps=params.n_steps)
     td = env.reset()
     bound = 0.0
-    for t in range(24):
+    for t in range(params.n_steps):
         measured = td["agents", "voltage_pu"]
         td["agents", "action"] = plan[:, :, t]
         out = env.step(td)["next"]
@@ -148,9 +151,10 @@ def test_a_home_observes_only_its_own_meter_and_the_mixer_the_feeder(params, day
     # how much a home's own voltage drops per kW it draws: LinDistFlow's own-home response (a finite difference)
     feeder = load_feeder("kerber_dorf")
     reference = NetworkModel(feeder, place_homes(feeder, N_HOMES, seed=3), power_factor=0.95)
-    drop = reference.lindistflow(torch.zeros(1, N_HOMES, dtype=F64)).v2_pu - reference.lindistflow(
-        torch.eye(N_HOMES, dtype=F64)
-    ).v2_pu  # [homes drawing 1 kW, homes]
+    drop = (
+        reference.lindistflow(torch.zeros(1, N_HOMES, dtype=F64)).v2_pu
+        - reference.lindistflow(torch.eye(N_HOMES, dtype=F64)).v2_pu
+    )  # [homes drawing 1 kW, homes]
     ahead = FlexEnv(days, params, mode="day_ahead", observation=ObservationConfig(local=("feeder_sensitivity",)))
     own = ahead.reset()["agents", "observation", "local"][..., 0]
     torch.testing.assert_close(own, (drop.diagonal() / 0.001).expand(3, -1).float())

@@ -72,7 +72,8 @@ def test_summaries_and_reports_count_the_network():
     assert out["under_voltage_cut_pct_vs_inflexible"] == pytest.approx(90.0)
     assert out["costs"]["baseline_inflexible"]["network"]["v_min_pu"] == 0.90
     table = report.table()
-    assert "network" in table.splitlines()[0] and "[LV feeder, all days]" in table
+    header, costs = table.splitlines()[0].split()[1:], table.splitlines()[1].split()[1:]
+    assert costs[header.index("network")] == f"{3.0 / 20 * 365 / 12:.2f}" and "[LV feeder, all days]" in table
     row = next(line for line in table.splitlines()[-4:] if line.startswith("facmac"))
     assert row.split()[1:3] == ["5", "1"] and row.endswith("90.0%")
 
