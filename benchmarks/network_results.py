@@ -155,7 +155,7 @@ def results(n_homes: int, seed: int, workdir: Path, quick: bool, figure: Path | 
         out[name] = run_trainer("facmac", overrides, workdir / name)
         print(f"trained {name} in {time.perf_counter() - start:.0f} s", flush=True)
     # the actor trained without the feeder, on the same held-out days (the same data settings) with the feeder
-    data = out["network_free"]["config"]["data"]
+    data = {k: "null" if v is None else v for k, v in out["network_free"]["config"]["data"].items()}
     evaluation = [f"policy={workdir / 'network_free'}", "optimum=false", f"n_homes={n_homes}", f"seed={seed}", *network,
                   f"data.train_days={data['train_days']}", f"data.eval_days={data['eval_days']}"]  # fmt: skip
     free_on_feeder = run_trainer("evaluate", evaluation, workdir / "network_free_on_feeder")
@@ -260,6 +260,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--optimum-days", type=int, default=3)
     parser.add_argument("--figure", type=Path, default=None, help="PNG of the voltage profile at the worst hour")
+    parser.add_argument("--workdir", type=Path, default=None,
+                        help="keep the runs here (a run already finished there is not trained again); default: a "
+                             "temporary folder")  # fmt: skip
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "network_results.json")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -274,7 +277,8 @@ def main() -> None:
         result["optimum"] = {"rows": rows, **summary}
     if args.only in (None, "results"):
         with tempfile.TemporaryDirectory() as tmp:
-            result["results"] = results(3 if args.quick else args.homes, args.seed, Path(tmp), args.quick, args.figure)
+            workdir = args.workdir or Path(tmp)
+            result["results"] = results(3 if args.quick else args.homes, args.seed, workdir, args.quick, args.figure)
     atomic_write_json(args.out, result)
     print(f"wrote {args.out}")
 
