@@ -26,8 +26,9 @@ import numpy as np
 
 from local_flex.evaluation.results import growth_exponent as log_log_slope
 from local_flex.io import atomic_write_json
-from local_flex.optim.data import day_data, float64_tables, one_day, problem_structure
+from local_flex.optim.data import day_data, one_day, problem_structure
 from local_flex.optim.problem import DayProblem
+from local_flex.optim.solve import check_days
 from local_flex.scenario.generator import generate_scenario
 from local_flex.scenario.params import SystemParams
 
@@ -49,7 +50,7 @@ def time_size(n_homes: int, n_days: int, config: str, seed: int) -> dict:
     scenario = generate_scenario(params, n_days, seed=seed)
     start = time.perf_counter()
     structure = problem_structure(params)
-    data = day_data(float64_tables(scenario, params), params, structure)
+    data = day_data(check_days(scenario, params), structure)
     data_s = time.perf_counter() - start
     opts, warm = CONFIGS[config]
     start = time.perf_counter()
