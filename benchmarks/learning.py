@@ -86,6 +86,7 @@ def main() -> None:
     parser.add_argument("--tag", default="", help="label of the --set variant in the table and JSON")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     parser.add_argument("--log", type=Path, default=None, help="append every row to this JSON-lines file")
+    parser.add_argument("--keep", type=Path, default=None, help="keep the run folders here (default: a temporary one)")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "learning.json")
     args = parser.parse_args()
     if args.threads is not None:
@@ -100,7 +101,7 @@ def main() -> None:
     print(header)
     print("-" * len(header))
     with tempfile.TemporaryDirectory() as tmp:
-        workdir = Path(tmp)
+        workdir = Path(tmp) if args.keep is None else args.keep
         for method in methods:
             for n in homes:
                 for seed in seeds:
@@ -111,7 +112,8 @@ def main() -> None:
                         *(QUICK if args.quick else []),
                         *args.set,
                     ]
-                    row = run_one(method, overrides, workdir, f"{method}_n{n}_seed{seed}")
+                    name = f"{method}{'_' + args.tag if args.tag else ''}_n{n}_seed{seed}"
+                    row = run_one(method, overrides, workdir, name)
                     row.update(tag=args.tag, seed=seed, threads=torch.get_num_threads())
                     rows.append(row)
                     val = row["val_fraction_of_optimum"]

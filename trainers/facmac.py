@@ -119,6 +119,7 @@ def task(s: Settings, context: runs.JobContext) -> dict:
         env.full_action_spec_unbatched["agents", "action"],
         s.collect.exploration_sigma,
         torch.Generator().manual_seed(s.seed + 1),
+        uniform_share=s.collect.uniform_share,
     )
     explore = TensorDictSequential(actor, noise)
 

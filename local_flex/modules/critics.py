@@ -15,7 +15,7 @@ CRITIC_INPUT = ("agents", "critic_input")
 AGENT_VALUE = ("agents", "state_action_value")
 JOINT_VALUE = "state_action_value"
 CRITICS: Registry = Registry("model.critic")
-"""Per-agent critics by name: ``f(n_homes, n_forecast, horizon, n_local, action_numel, hidden, channels,
+"""Per-agent critics by name: ``f(n_homes, n_forecast, horizon, n_local, action_numel, hidden, channels, layers,
 day_ahead) -> TensorDictModule`` writing ``("agents", "state_action_value")``. Registered at the end of the
 module."""
 
@@ -56,60 +56,59 @@ def make_agent_critic(
 
 
 class PlanCriticNet(nn.Module):
-    """``Q_i(o_i, a_i)`` of a day plan that sees its structure over the hours.
+    """``Q_i(o_i, a_i)`` of a day plan as a sum over its hours: ``Q_i = sum_t q(x_{t-d..t+d})``.
 
-    The plan ``[T, 3]`` and the forecast ``[C, T]`` are stacked hour by hour with the running sums of the plan's
-    actions (a storage device's state is the sum of what it did so far) into ``2 * 3 + C`` channels over the
-    ``T`` hours; two ``Conv1d`` layers (kernel 3, ``channels`` wide, ReLU) read them, and dense layers map their
-    flattened output and the local scalars to one value. The same weights serve every home.
+    The day's reward is a sum of hourly costs, so the critic is one too: at every hour ``t`` it stacks the forecast
+    ``[C]``, the plan's action ``[3]``, the plan's running sums up to ``t`` and from ``t`` to the end of the day
+    (``[3]`` each, / ``T``: a storage device's state is what it did so far, and what it must still do), and the
+    local scalars ``[k]``; ``layers`` ``Conv1d`` layers (kernel 3, ``channels`` wide, ReLU) read them and a 1x1
+    convolution gives each hour's value; their sum is ``Q_i``. The same weights serve every hour and every home.
+    Its action gradient follows the true one (autograd through the day-ahead step) far better than a dense
+    critic's: docs/results/learning_findings.md.
 
     Args:
         n_channels: forecast channels ``C``.
         n_steps: hours of the plan ``T`` (the forecast's horizon).
         n_local: local scalars ``k``.
         channels: width of the convolutions.
-        hidden: widths of the dense layers.
+        layers: convolutions before the per-hour value (receptive field ``2 layers + 1`` hours; the running sums
+            carry the rest of the day).
     """
 
     def __init__(
-        self,
-        n_channels: int,
-        n_steps: int,
-        n_local: int,
-        *,
-        channels: int = 16,
-        hidden: tuple[int, ...] = (500,),
-        activation=nn.ReLU,
+        self, n_channels: int, n_steps: int, n_local: int, *, channels: int = 32, layers: int = 2, activation=nn.ReLU
     ):
         super().__init__()
+        if layers < 1:
+            raise ValueError(f"plan critic layers = {layers!r}: must be >= 1")
         self.n_steps = n_steps
-        inputs = n_channels + 6
-        self.conv = nn.Sequential(
-            nn.Conv1d(inputs, channels, kernel_size=3, padding=1),
-            activation(),
-            nn.Conv1d(channels, channels, kernel_size=3, padding=1),
-            activation(),
-        )
-        self.mlp = MLP(
-            in_features=channels * n_steps + n_local,
-            out_features=1,
-            num_cells=list(hidden),
-            activation_class=activation,
-        )
+        width = n_channels + 9 + n_local
+        modules: list[nn.Module] = []
+        for _ in range(layers):
+            modules += [nn.Conv1d(width, channels, kernel_size=3, padding=1), activation()]
+            width = channels
+        modules.append(nn.Conv1d(width, 1, kernel_size=1))
+        self.net = nn.Sequential(*modules)
+
+    def features(self, forecast: torch.Tensor, local: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """The per-hour inputs ``[N, C + 9 + k, T]`` (homes and samples flattened into ``N``)."""
+        T = self.n_steps
+        plan = action.reshape(-1, T, action.shape[-1]).transpose(1, 2)  # [N, 3, T]
+        done = plan.cumsum(-1) / T
+        to_do = plan.flip(-1).cumsum(-1).flip(-1) / T
+        local = local.reshape(-1, local.shape[-1], 1).expand(-1, -1, T)
+        return torch.cat([forecast.reshape(-1, *forecast.shape[-2:]), plan, done, to_do, local], dim=1)
 
     def forward(self, forecast: torch.Tensor, local: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         batch = local.shape[:-1]
-        plan = action.reshape(-1, self.n_steps, action.shape[-1]).transpose(1, 2)  # [N, 3, T]
-        x = torch.cat([forecast.reshape(-1, *forecast.shape[-2:]), plan, plan.cumsum(-1) / self.n_steps], dim=1)
-        features = torch.cat([self.conv(x).flatten(1), local.reshape(-1, local.shape[-1])], dim=-1)
-        return self.mlp(features).reshape(*batch, 1)
+        return self.net(self.features(forecast, local, action)).sum(-1).reshape(*batch, 1)
 
 
 def make_plan_critic(
-    n_channels: int, n_steps: int, n_local: int, *, channels: int = 16, hidden: tuple[int, ...] = (500,)
+    n_channels: int, n_steps: int, n_local: int, *, channels: int = 32, layers: int = 2
 ) -> TensorDictModule:
     """The per-agent :class:`PlanCriticNet` (day-ahead) as a TensorDict module writing ``Q_i``."""
-    net = PlanCriticNet(n_channels, n_steps, n_local, channels=channels, hidden=hidden)
+    net = PlanCriticNet(n_channels, n_steps, n_local, channels=channels, layers=layers)
     return TensorDictModule(net, in_keys=[OBS_FORECAST, OBS_LOCAL, ACTION], out_keys=[AGENT_VALUE])
 
 
@@ -180,15 +179,15 @@ class CriticEnsemble(TensorDictModuleBase):
         return tensordict
 
 
-def _mlp_critic(n_homes, n_forecast, horizon, n_local, action_numel, hidden, channels, day_ahead):
+def _mlp_critic(n_homes, n_forecast, horizon, n_local, action_numel, hidden, channels, layers, day_ahead):
     return make_agent_critic(n_homes, agent_input_size(n_forecast, horizon, n_local, action_numel), hidden=hidden)
 
 
-def _plan_critic(n_homes, n_forecast, horizon, n_local, action_numel, hidden, channels, day_ahead):
+def _plan_critic(n_homes, n_forecast, horizon, n_local, action_numel, hidden, channels, layers, day_ahead):
     if not day_ahead:
         raise ValueError("model.critic = 'conv' reads a day plan: it needs mode = day_ahead")
-    return make_plan_critic(n_forecast, horizon, n_local, channels=channels, hidden=hidden)
+    return make_plan_critic(n_forecast, horizon, n_local, channels=channels, layers=layers)
 
 
 CRITICS.add("mlp", _mlp_critic)  # dense on the flattened observation and action
-CRITICS.add("conv", _plan_critic)  # day-ahead: Conv1d over the hours of the plan (PlanCriticNet)
+CRITICS.add("conv", _plan_critic)  # day-ahead: a sum over the plan's hours of a Conv1d (PlanCriticNet)

@@ -278,6 +278,8 @@ class FACMACLoss(DDPGLoss):
         loss_actor = self._policy_loss(td_actor, q_actor)
         loss_supervised, demo_share = self._supervised_term(tensordict, td_actor, q_actor)
         metadata["q_actor"] = q_actor.detach().mean()
+        # Share of the actor's outputs deep in the tanh's flat tails (|param| > 3: within 0.5 % of a bound).
+        metadata["actor_saturation"] = (td_actor.get(self.tensor_keys.actor_param).detach().abs() > 3).float().mean()
         out = TensorDict(
             {
                 "loss_value": loss_value,

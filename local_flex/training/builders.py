@@ -54,10 +54,13 @@ class ModelConfig:
     critic_hidden: tuple[int, ...] = (500,)
     """Widths of the critic's dense layers."""
     critic: str = "mlp"
-    """Per-agent critic: ``"mlp"`` (dense on the flattened observation and action) or ``"conv"`` (day-ahead: a
-    Conv1d over the hours of the plan, its running sums and the forecast; :class:`PlanCriticNet`)."""
-    critic_channels: int = 16
-    """Width of the conv critic's convolutions."""
+    """Per-agent critic: ``"mlp"`` (dense on the flattened observation and action, ``critic_hidden``) or
+    ``"conv"`` (day-ahead: a sum over the plan's hours of a Conv1d over the forecast, the plan and its running
+    sums; :class:`~local_flex.modules.critics.PlanCriticNet`)."""
+    critic_channels: int = 32
+    """Width of the conv critic's convolutions ..."""
+    critic_layers: int = 2
+    """... and their number (kernel 3)."""
     n_critics: int = 1
     """Independent critics (with their mixers): 2 = TD3's twin critics (:class:`CriticEnsemble`)."""
     mixer: str = "qmix"
@@ -73,7 +76,14 @@ class ModelConfig:
         MIXERS.check(self.mixer)
         sizes("model", "actor_hidden", self.actor_hidden)
         sizes("model", "critic_hidden", self.critic_hidden)
-        for name in ("conv_channels", "critic_channels", "n_critics", "mixer_embed_dim", "hyper_hidden"):
+        for name in (
+            "conv_channels",
+            "critic_channels",
+            "critic_layers",
+            "n_critics",
+            "mixer_embed_dim",
+            "hyper_hidden",
+        ):
             whole("model", name, getattr(self, name), 1)
 
     @classmethod

@@ -22,18 +22,22 @@ class CollectConfig:
         exploration_sigma: Gaussian exploration scale [action units] ...
         sigma_final: ... decaying linearly to this value (null = constant) ...
         sigma_decay_iterations: ... over this many iterations.
+        uniform_share: share of homes acting uniformly at random in the box (a whole day plan, or the step's
+            action): actions independent of the observation, so the critic can tell an action's effect apart.
     """
 
     days_per_iteration: int = 16
     exploration_sigma: float = 0.1
     sigma_final: float | None = None
     sigma_decay_iterations: int | None = None
+    uniform_share: float = 0.0
 
     def __post_init__(self) -> None:
         whole("collect", "days_per_iteration", self.days_per_iteration, 1)
         number("collect", "exploration_sigma", self.exploration_sigma, 0.0)
         number("collect", "sigma_final", self.sigma_final, 0.0, optional=True)
         whole("collect", "sigma_decay_iterations", self.sigma_decay_iterations, 1, optional=True)
+        number("collect", "uniform_share", self.uniform_share, 0.0, 1.0)
 
     def sigma(self, iteration: int) -> float:
         """Exploration scale of an iteration (``exploration_sigma`` decaying to ``sigma_final``)."""

@@ -89,6 +89,7 @@ def agent_critic(env, model, algo) -> TensorDictModuleBase:
         action_numel,
         model.critic_hidden,
         model.critic_channels,
+        model.critic_layers,
         env.mode == "day_ahead",
     )
 

@@ -46,7 +46,7 @@ def factored_value(env, critic="mlp"):
     obs = env.observations
     a_numel = int(env.full_action_spec_unbatched["agents", "action"].shape[1:].numel())
     if critic == "conv":
-        agent = make_plan_critic(obs.n_forecast, obs.horizon, obs.n_local, channels=8, hidden=(32,))
+        agent = make_plan_critic(obs.n_forecast, obs.horizon, obs.n_local, channels=8)
     else:
         agent = make_agent_critic(N, agent_input_size(obs.n_forecast, obs.horizon, obs.n_local, a_numel), hidden=(16,))
     return TensorDictSequential(agent, make_mixer("qmix", obs.state_size, N, embed_dim=4))
@@ -217,7 +217,7 @@ def test_plan_critic_shares_weights_across_homes_and_reads_every_hour():
     torch.manual_seed(0)
     env = make_env()
     obs = env.observations
-    critic = make_plan_critic(obs.n_forecast, obs.horizon, obs.n_local, channels=8, hidden=(32,))
+    critic = make_plan_critic(obs.n_forecast, obs.horizon, obs.n_local, channels=8)
     batch = transitions(env, small_actor(env), 1)
     q = critic(batch.clone())["agents", "state_action_value"]
     assert q.shape == (*batch["agents", "observation", "local"].shape[:2], 1)
@@ -326,3 +326,26 @@ def test_day_ahead_keeps_no_target_networks_and_its_target_is_the_reward():
     torch.testing.assert_close(learner.loss._target_value(batch), reward)
     hourly = build_learner(make_env("hourly"), small_actor(make_env("hourly")), model, AlgoConfig(), OptimConfig())
     assert hourly.target_updater is not None and any("target" in key for key in hourly.loss.state_dict())
+
+
+@pytest.mark.parametrize("mode", ["hourly", "day_ahead"])
+def test_uniform_exploration_replaces_whole_home_actions_with_draws_from_the_box(mode):
+    from tensordict import TensorDict
+
+    from local_flex.modules.exploration import GaussianExploration
+
+    env = make_env(mode)
+    spec = env.full_action_spec_unbatched["agents", "action"]
+    noise = GaussianExploration(spec, 0.0, torch.Generator().manual_seed(0), uniform_share=0.25)
+    shape = (400, *spec.shape)
+    action = torch.full(shape, 0.5)
+    out = noise(TensorDict({("agents", "action"): action.clone()}, [400]))["agents", "action"]
+    changed = (out != 0.5).flatten(2).any(-1)  # [400, n]: a home acted at random
+    untouched = (out == 0.5).flatten(2).all(-1)
+    assert bool((changed | untouched).all())  # a home's whole action (or plan) is replaced, or none of it
+    assert 0.2 < float(changed.float().mean()) < 0.3
+    low, high = spec.space.low, spec.space.high
+    assert bool((out >= low).all() and (out <= high).all())
+    assert float(out[..., 0].min()) < -0.9  # the battery's whole range [-1, 1] is drawn
+    with pytest.raises(ValueError, match="uniform_share"):
+        GaussianExploration(spec, 0.1, uniform_share=1.5)
