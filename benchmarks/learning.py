@@ -71,6 +71,21 @@ def run_one(method: str, overrides: list[str], workdir: Path, name: str) -> dict
     }
 
 
+def plot(path: Path, rows: list[dict], log: Path | None) -> Path:
+    """Learning curves (validation days) of every row of ``log`` (of ``rows`` without one), labelled by method,
+    tag, fleet size and seed."""
+    from local_flex.evaluation.figures import learning_curves
+
+    if log is not None:
+        rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+    curves = {
+        f"{r['method']}{' ' + r['tag'] if r.get('tag') else ''}, n={r['n_homes']}, seed {r['seed']}": r["curve"]
+        for r in rows
+        if r["curve"]
+    }
+    return learning_curves(curves, path, title="FACMAC and comparators, validation days")
+
+
 def _median(rows: list[dict], key: str) -> float | None:
     values = [r[key] for r in rows if r.get(key) is not None]
     return statistics.median(values) if values else None
@@ -87,8 +102,20 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     parser.add_argument("--log", type=Path, default=None, help="append every row to this JSON-lines file")
     parser.add_argument("--keep", type=Path, default=None, help="keep the run folders here (default: a temporary one)")
+    parser.add_argument(
+        "--figure",
+        type=Path,
+        default=None,
+        help="PNG of the learning curves of every row of --log (of this run without --log)",
+    )
+    parser.add_argument("--plot-only", action="store_true", help="only draw --figure from --log (no training)")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "learning.json")
     args = parser.parse_args()
+    if args.plot_only:
+        if args.figure is None or args.log is None:
+            parser.error("--plot-only needs --figure and --log")
+        print(f"wrote {plot(args.figure, [], args.log)}")
+        return
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     methods = args.methods or (["facmac", "maddpg"] if args.quick else DEFAULT_METHODS)
@@ -161,6 +188,8 @@ def main() -> None:
         "rows": rows,
     }
     atomic_write_json(args.out, result)
+    if args.figure is not None:
+        print(f"wrote {plot(args.figure, rows, args.log)}")
     print(json.dumps(summary, indent=1))
     print(f"wrote {args.out}")
 

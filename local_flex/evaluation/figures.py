@@ -156,6 +156,40 @@ def ablation(summary: pd.DataFrame, path: Path) -> Path:
     return _save(fig, path)
 
 
+def learning_curves(curves: dict[str, list[dict]], path: Path, title: str | None = None) -> Path:
+    """(e) The fraction of the optimum's savings on validation days against updates (left) and the training
+    wall-clock (right), one curve per run.
+
+    Args:
+        curves: run label -> its validation history, entries with ``updates``, ``train_s`` and
+            ``fraction_of_optimum`` (the ``history`` of a trainer's results).
+        path: where to write the PNG.
+        title: the figure's title.
+
+    Raises:
+        ValueError: a curve without entries, or an entry without one of the three keys (naming the run).
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    for label, curve in curves.items():
+        keys = ("updates", "train_s", "fraction_of_optimum")
+        if not curve or any(k not in entry for entry in curve for k in keys):
+            raise ValueError(f"learning curve {label!r}: needs entries with {keys}")
+        fraction = [100 * e["fraction_of_optimum"] for e in curve]
+        for ax, key in zip(axes, keys[:2]):
+            ax.plot([e[key] for e in curve], fraction, marker="o", ms=2.5, lw=1.2, label=label)
+    axes[0].set_xlabel("updates")
+    axes[1].set_xlabel("training wall-clock [s]")
+    axes[0].set_ylabel("% of the optimum's savings (validation days)")
+    for ax in axes:
+        ax.axhline(0, color="k", lw=0.8)
+        ax.axhline(100, color="k", ls="--", lw=0.8)
+        ax.grid(True, alpha=0.3)
+    axes[1].legend(fontsize=7, loc="lower right")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return _save(fig, path)
+
+
 def _save(fig, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
