@@ -13,7 +13,7 @@ validation and evaluation), prints a table and writes JSON.
     python benchmarks/learning.py --quick                          # seconds (CI)
 
 ``--set`` adds Hydra overrides to every method (an experiment of the sweep); ``--log`` appends each row as a JSON
-line (the findings in docs/results/learning_findings.md were collected so).
+line (the findings in docs/results/learning.md were collected so).
 """
 
 from __future__ import annotations

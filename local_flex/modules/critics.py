@@ -62,9 +62,8 @@ class PlanCriticNet(nn.Module):
     ``[C]``, the plan's action ``[3]``, the plan's running sums up to ``t`` and from ``t`` to the end of the day
     (``[3]`` each, / ``T``: a storage device's state is what it did so far, and what it must still do), and the
     local scalars ``[k]``; ``layers`` ``Conv1d`` layers (kernel 3, ``channels`` wide, ReLU) read them and a 1x1
-    convolution gives each hour's value; their sum is ``Q_i``. The same weights serve every hour and every home.
-    Its action gradient follows the true one (autograd through the day-ahead step) far better than a dense
-    critic's: docs/results/learning_findings.md.
+    convolution gives each hour's value; their sum is ``Q_i``. The same weights serve every hour and every home
+    (how it learns against the dense critic: docs/results/learning.md).
 
     Args:
         n_channels: forecast channels ``C``.

@@ -54,6 +54,24 @@ def test_training_beats_both_baselines_on_held_out_days(tmp_path):
     assert (tmp_path / "run" / "actor.pt").exists() and (tmp_path / "run" / "metrics.csv").exists()
 
 
+def test_training_without_demonstrations_learns_well_above_the_inflexible_baseline(tmp_path):
+    """Learning on its own (no demonstrations, no supervised term): 3 homes, 640 updates, a fixed seed. Measured
+    0.36 (1 thread) and 0.45 (2 threads) of the optimum's savings; an actor that does not learn stays near 0."""
+    results = run(
+        tmp_path,
+        [
+            "train.iterations=40",
+            "train.updates_per_iteration=16",
+            "seed=0",
+            "replay.demo_days=0",
+            "algo.supervised_coef=0",
+        ],
+    )
+    report = results["report"]
+    assert report["savings_gbp_per_home_month"]["total"] > 0
+    assert report["fraction_of_optimum"] > 0.2
+
+
 def test_resume_ends_where_the_uninterrupted_run_does(tmp_path):
     whole = run(tmp_path, ["train.iterations=6"], "whole")
     run(tmp_path, ["train.iterations=6", "train.stop_after_iterations=4"], "killed")
