@@ -384,5 +384,5 @@ def test_help_describes_every_key(tmp_path, monkeypatch, capsys):
     for key, _, _ in leaves(JOBS["facmac"]):
         line = next((row for row in text.splitlines() if row.strip().startswith(f"{key} = ")), None)
         assert line is not None and ": " in line.split(" = ", 1)[1], key
-    assert "preset: no_demos, none, paper, quick" in text
+    assert "preset: hourly, no_demos, none, paper, quick" in text
     assert list(tmp_path.iterdir()) == []
