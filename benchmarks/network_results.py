@@ -146,7 +146,9 @@ def results(n_homes: int, seed: int, workdir: Path, quick: bool, figure: Path | 
     aware = [*network, f"observation.local=[{','.join(AWARE_LOCAL)}]"]
     runs = {
         "network_free": common,
-        "aware_demos": [*common, *aware],
+        # the network penalties make the critic's gradient large and noisy: the imitation needs ten times the
+        # default weight (with 1.0 the actor cut no under-voltage: docs/results/network.md)
+        "aware_demos": [*common, *aware, "algo.supervised_coef=10"],
         "aware_no_demos": [*common, *aware, "replay.demo_days=0", "algo.supervised_coef=0"],
     }
     out = {}

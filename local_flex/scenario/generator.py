@@ -49,9 +49,7 @@ from local_flex.scenario.validation import ScenarioError, validate_scenario
 # ================================================================== calendar
 HOURS_PER_DAY = 24
 DAYS_PER_YEAR = 365
-"""The calendar of the generator is 2021 (not a leap year); day_of_year wraps after 365 days."""
-DAY_OF_WEEK_OF_1_JAN = 4
-"""1 January 2021 was a Friday (0 = Monday)."""
+"""Days of the generator's first year, 2021 (``start_day_of_year`` lies in it)."""
 CALENDAR_YEAR = 2021
 """The dates of generated days: day ``d`` after ``start_day_of_year`` is 1 January 2021 + that many days."""
 
@@ -538,17 +536,12 @@ def generate_scenario(
     g.manual_seed(seed)
     n_homes, n_steps, dt_h = params.n_homes, params.n_steps, params.dt_h
     if start_date is None:
-        absolute_day = start_day_of_year + torch.arange(n_days, dtype=torch.int64)
-        day_of_year = absolute_day % DAYS_PER_YEAR
-        day_of_week = (DAY_OF_WEEK_OF_1_JAN + absolute_day) % 7
-        first_date = _dt.date(CALENDAR_YEAR, 1, 1) + _dt.timedelta(days=start_day_of_year)
-    else:
-        first_date = start_date
-    calendar_days = [first_date + _dt.timedelta(days=d) for d in range(n_days)]
+        start_date = _dt.date(CALENDAR_YEAR, 1, 1) + _dt.timedelta(days=start_day_of_year)
+    # The labels follow the dates, which run on past 2021 (a leap year's 31 December is its day 365).
+    calendar_days = [start_date + _dt.timedelta(days=d) for d in range(n_days)]
     dates = torch.tensor([schema.date_code(d) for d in calendar_days], dtype=torch.int64)
-    if start_date is not None:
-        day_of_year = torch.tensor([d.timetuple().tm_yday - 1 for d in calendar_days], dtype=torch.int64)
-        day_of_week = torch.tensor([d.weekday() for d in calendar_days], dtype=torch.int64)
+    day_of_year = torch.tensor([d.timetuple().tm_yday - 1 for d in calendar_days], dtype=torch.int64)
+    day_of_week = torch.tensor([d.weekday() for d in calendar_days], dtype=torch.int64)
     weekend = (day_of_week >= 5).tolist()
 
     sky = _sky(g, n_days)

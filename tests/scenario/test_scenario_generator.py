@@ -345,3 +345,14 @@ def test_generated_days_feasible_for_any_battery(capacity, soc_min, soc_extra, c
         ),
     )
     _assert_feasible_everywhere(generate_scenario(params, 60, seed=seed), params)
+
+
+def test_calendar_labels_follow_the_dates_across_years_and_a_leap_day():
+    """More than three years of days run into 2024: 29 February exists and 31 December is day 365."""
+    import datetime as dt
+
+    days = generate_scenario(SystemParams(n_homes=1), 4 * 365 + 1, seed=0)
+    dates = [dt.date(2021, 1, 1) + dt.timedelta(days=d) for d in range(4 * 365 + 1)]
+    assert days[schema.DAY_OF_YEAR].tolist() == [d.timetuple().tm_yday - 1 for d in dates]
+    assert days[schema.DAY_OF_WEEK].tolist() == [d.weekday() for d in dates]
+    assert int(days[schema.DAY_OF_YEAR][-1]) == 365  # 31 December 2024
