@@ -169,14 +169,16 @@ def learning_curves(curves: dict[str, list[dict]], path: Path, title: str | None
     Raises:
         ValueError: a curve without entries, or an entry without one of the three keys (naming the run).
     """
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
-    for label, curve in curves.items():
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6), sharey=True)
+    colors = plt.cm.tab20(np.linspace(0, 1, 20))
+    for i, (label, curve) in enumerate(curves.items()):
         keys = ("updates", "train_s", "fraction_of_optimum")
         if not curve or any(k not in entry for entry in curve for k in keys):
             raise ValueError(f"learning curve {label!r}: needs entries with {keys}")
         fraction = [100 * e["fraction_of_optimum"] for e in curve]
         for ax, key in zip(axes, keys[:2]):
-            ax.plot([e[key] for e in curve], fraction, marker="o", ms=2.5, lw=1.2, label=label)
+            style = {"color": colors[i % 20], "ls": ("-", "--", ":")[i // 20 % 3]}
+            ax.plot([e[key] for e in curve], fraction, marker="o", ms=2.5, lw=1.2, label=label, **style)
     axes[0].set_xlabel("updates")
     axes[1].set_xlabel("training wall-clock [s]")
     axes[0].set_ylabel("% of the optimum's savings (validation days)")
@@ -184,7 +186,7 @@ def learning_curves(curves: dict[str, list[dict]], path: Path, title: str | None
         ax.axhline(0, color="k", lw=0.8)
         ax.axhline(100, color="k", ls="--", lw=0.8)
         ax.grid(True, alpha=0.3)
-    axes[1].legend(fontsize=7, loc="lower right")
+    axes[1].legend(fontsize=6.5, loc="center left", bbox_to_anchor=(1.01, 0.5))
     if title:
         fig.suptitle(title, fontsize=10)
     return _save(fig, path)
