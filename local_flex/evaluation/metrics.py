@@ -34,7 +34,9 @@ NETWORK_METRICS = {
     "transformer_overload_h": "sum",
     "transformer_loading_max_pu": "max",
 }
-"""The feeder's day metrics (:attr:`FeederCoupling.metric_keys`) and how the days combine."""
+NETWORK_METRICS.update({f"ac_{k}": how for k, how in NETWORK_METRICS.items()})
+"""The feeder's day metrics (:attr:`FeederCoupling.metric_keys`; ``ac_*``: the same of exact AC power flow, with
+``network.ac_check``) and how the days combine."""
 
 
 @dataclass(frozen=True)
@@ -76,7 +78,9 @@ class CostSummary:
         network = None
         if network_terms:
             combine = {"sum": torch.sum, "min": torch.amin, "max": torch.amax}
-            network = {k: float(combine[how](days.get(k).double())) for k, how in NETWORK_METRICS.items()}
+            network = {
+                k: float(combine[how](days.get(k).double())) for k, how in NETWORK_METRICS.items() if k in days.keys()
+            }
         conflicts = int(days.get("heat_conflicts").sum()) if "heat_conflicts" in keys else 0
         n_days = int(days.batch_size[0])
         comfort = days.get("comfort_violation_kh").double() if "comfort_violation_kh" in keys else None

@@ -50,6 +50,8 @@ class NetworkConfig:
         export_limit_pu: aggregate export limit of the feeder [kW per kVA of transformer rating].
         limit_penalty_gbp_per_kwh: price of energy beyond the aggregate limits [GBP/kWh].
         power_factor: power factor of every home, imports and exports alike (q = tan(acos(pf)) p) [-].
+        ac_check: evaluations also run exact AC power flow on every step (power-grid-model, else pandapower) and
+            report its voltage metrics beside LinDistFlow's (``ac_`` keys).
     """
 
     enabled: bool = False
@@ -66,6 +68,7 @@ class NetworkConfig:
     export_limit_pu: float = NetworkParams.export_limit_pu
     limit_penalty_gbp_per_kwh: float = NetworkParams.limit_penalty_gbp_per_kwh
     power_factor: float = NetworkParams.power_factor
+    ac_check: bool = False
 
     def __post_init__(self) -> None:
         g = "network"
@@ -91,6 +94,7 @@ class NetworkConfig:
         for name in ("import_limit_pu", "export_limit_pu"):
             number(g, name, getattr(self, name), 0.0, strict=True)
         number(g, "power_factor", self.power_factor, 0.0, 1.0, strict=True)
+        flag(g, "ac_check", self.ac_check)
 
     @property
     def params(self) -> NetworkParams:

@@ -24,8 +24,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from local_flex.network import NetworkModel, network_costs, network_metrics
+from local_flex.network import NetworkModel, ac_power_flow, network_costs, network_metrics
 from local_flex.network.config import NetworkConfig
+from local_flex.network.errors import NetworkError
 from local_flex.physics import costs
 from local_flex.scenario.params import GridParams
 
@@ -161,10 +162,12 @@ class FeederCoupling:
         "transformer_loading_max_pu",
     )
     """Keys of :meth:`day_metrics` (:func:`local_flex.network.network_metrics`; the penalty is the cost term
-    ``network_gbp``)."""
+    ``network_gbp``); with ``network.ac_check`` each also as ``ac_<key>`` (exact AC power flow)."""
 
     def __init__(self, config: NetworkConfig, n_homes: int, dt_h: float):
         self.config = config
+        if config.ac_check:
+            self.metric_keys = (*type(self).metric_keys, *(f"ac_{k}" for k in type(self).metric_keys))
         self.feeder = config.load()
         self.placement = config.place(self.feeder, n_homes)
         self.network = NetworkModel(self.feeder, self.placement, power_factor=config.power_factor)
@@ -208,13 +211,33 @@ class FeederCoupling:
 
     def day_metrics(self, system_t: dict, homes_t: dict) -> dict:
         """Network metrics of whole days ``[days]`` (:attr:`metric_keys`) from every step's outputs:
-        ``voltage_pu`` ``[days, n, T]`` and ``transformer_loading_pu`` ``[days, T]``."""
-        return network_metrics(
+        ``voltage_pu`` ``[days, n, T]`` and ``transformer_loading_pu`` ``[days, T]``; with ``ac_check`` also
+        the same metrics of exact AC power flow on every step's net imports ``p_net_kwh``, keyed ``ac_*``."""
+        out = network_metrics(
             homes_t["voltage_pu"].transpose(-1, -2),
             system_t["transformer_loading_pu"],
             params=self.params,
             dt_h=self.dt_h,
         )
+        if self.config.ac_check:
+            out.update({f"ac_{k}": v for k, v in self.ac_metrics(homes_t["p_net_kwh"]).items()})
+        return out
+
+    def ac_metrics(self, p_net_kwh: torch.Tensor) -> dict:
+        """The voltage and loading metrics of AC power flow on net imports ``[days, n, T]`` [kWh per step].
+
+        Raises:
+            ValueError: a step whose AC power flow does not converge (naming it).
+        """
+        days, n, steps = p_net_kwh.shape
+        p_kw = (p_net_kwh.detach().to("cpu", torch.float64) / self.dt_h).transpose(-1, -2).reshape(-1, n)
+        try:
+            ac = ac_power_flow(self.feeder, self.placement, p_kw.numpy(), power_factor=self.config.power_factor)
+        except NetworkError as err:
+            raise ValueError(f"network.ac_check: {err}") from None
+        v = torch.as_tensor(ac.v_pu).reshape(days, steps, n)
+        loading = torch.as_tensor(ac.transformer_loading_pu).reshape(days, steps)
+        return network_metrics(v, loading, params=self.params, dt_h=self.dt_h)
 
     def describe(self) -> dict:
         """The feeder, the placement and the prices, JSON-serialisable (saved with every run)."""

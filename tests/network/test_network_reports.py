@@ -98,3 +98,25 @@ def test_voltage_profile_figure(tmp_path):
     assert path.is_file() and path.stat().st_size > 1000
     with pytest.raises(ValueError, match="FACMAC"):
         figs.voltage_profile(distance, {"FACMAC": [1.0, 1.0]}, (0.94, 1.10), tmp_path / "bad.png")
+
+
+def test_ac_check_reports_exact_ac_voltages_beside_lindistflow():
+    """With network.ac_check every evaluation also runs AC power flow on each step: LinDistFlow is never below AC
+    and close to it at these loads; without it no AC key appears."""
+    from local_flex.evaluation import BaselinePolicy, run_policy
+    from local_flex.scenario import generate_scenario
+
+    def evaluated(ac_check: bool) -> CostSummary:
+        network = NetworkConfig(enabled=True, feeder="ieee_eu_lv", ac_check=ac_check)
+        params = SystemParams(n_homes=12, network=network)
+        days = generate_scenario(params, 2, seed=1)
+        out = run_policy(days, params, BaselinePolicy(params, "inflexible"), dtype=torch.float64)
+        return CostSummary.from_days(out, params.n_homes)
+
+    plain, checked = evaluated(False), evaluated(True)
+    assert not any(k.startswith("ac_") for k in plain.network)
+    assert {f"ac_{k}" for k in plain.network} <= set(checked.network)
+    assert {k: v for k, v in checked.network.items() if not k.startswith("ac_")} == plain.network
+    ac_min, lin_min = checked.network["ac_v_min_pu"], checked.network["v_min_pu"]
+    assert ac_min <= lin_min + 1e-9 and lin_min - ac_min < 0.01, (ac_min, lin_min)
+    assert checked.network["ac_under_voltage_home_h"] >= checked.network["under_voltage_home_h"]
