@@ -78,9 +78,7 @@ class CostSummary:
         network = None
         if network_terms:
             combine = {"sum": torch.sum, "min": torch.amin, "max": torch.amax}
-            network = {
-                k: float(combine[how](days.get(k).double())) for k, how in NETWORK_METRICS.items() if k in days.keys()
-            }
+            network = {k: float(combine[how](days.get(k).double())) for k, how in NETWORK_METRICS.items() if k in keys}
         conflicts = int(days.get("heat_conflicts").sum()) if "heat_conflicts" in keys else 0
         n_days = int(days.batch_size[0])
         comfort = days.get("comfort_violation_kh").double() if "comfort_violation_kh" in keys else None
